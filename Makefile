@@ -1,0 +1,34 @@
+# Two commands for a new user:  `make demo` (set up, then run the pipeline on a bundled example)
+# and `make test` (set up, then run the test suite). Everything else is a helper of those two.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+OUT ?= out/demo
+
+.PHONY: setup demo test models bench openapi clean serve
+
+$(BIN)/treeskel: pyproject.toml scripts/setup.sh
+	PY=$(PY) VENV=$(VENV) bash scripts/setup.sh
+	touch $@
+
+setup: $(BIN)/treeskel
+
+models: setup
+	$(BIN)/treeskel train --if-missing
+
+demo: models
+	$(BIN)/treeskel synth --seed 7 --points 200000 -o examples/demo-tree.ply --truth-dir $(OUT)/truth
+	$(BIN)/treeskel process examples/demo-tree.ply -o $(OUT)
+	$(BIN)/treeskel evaluate $(OUT)/graph.json $(OUT)/truth/reference_graph.json --labels $(OUT)/labels.npy --truth-labels $(OUT)/truth/labels.npy
+
+test: models
+	$(BIN)/python -m pytest -q
+
+openapi: setup
+	$(BIN)/python -m service.openapi_export openapi/openapi.json
+
+serve: models
+	bash scripts/serve-local.sh
+
+clean:
+	rm -rf $(VENV) out .pytest_cache .hypothesis
