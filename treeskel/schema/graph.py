@@ -11,6 +11,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from treeskel.schema.geometry import Segment, TrunkMeasures
+
 Vec3 = tuple[float, float, float]
 
 
@@ -64,6 +66,10 @@ class TreeGraph(BaseModel):
     nodes: list[Node]
     edges: list[Edge]
     leading_branches: list[LeadingBranch] = Field(default_factory=list)
+    segments: list[Segment] = Field(
+        default_factory=list, description="Branch segments fork to fork with lengths, diameters and angles (geometry stage)."
+    )
+    trunk: TrunkMeasures | None = Field(default=None, description="Trunk diameters at 0.5 m and 1.3 m (geometry stage).")
 
     @model_validator(mode="after")
     def _check_consistent(self) -> TreeGraph:
