@@ -69,6 +69,21 @@ class TrunkParams(BaseModel):
     model_config = _FROZEN
     inlier_distance: float = Field(0.05, gt=0, le=1, description="Points within this of the trunk cylinder are trunk, m (paper: 5 cm).")
     slice_factor: float = Field(0.5, gt=0, le=5, description="Slice height as a fraction of the cylinder diameter (paper: half).")
+    connect_gap: float = Field(
+        0.05, gt=0, le=0.5,
+        description="Connectivity check: trunk candidates closer than this are connected, m (the paper gives no value; "
+        "the inlier distance, so a hole in the bark smaller than the trunk shell does not cut the stem).",
+    )
+    crown_ring_width: float = Field(
+        0.15, ge=0, le=2,
+        description="Width of the shell just outside the trunk tube searched for branches leaving the stem, m; 0 keeps "
+        "the whole connected tube as trunk (the paper's behaviour).",
+    )
+    crown_ratio: float = Field(
+        1.0, gt=0, le=100,
+        description="The stem ends at the first slice where the points in that shell outnumber the trunk points by this "
+        "factor (scaffolds leave there).",
+    )
 
 
 class NodeParams(BaseModel):
@@ -76,11 +91,48 @@ class NodeParams(BaseModel):
     voxel_size: float = Field(0.01, gt=0, le=0.5, description="Voxel edge for counting occupied volume, m (paper: 1 cm).")
     clusters_per_100_voxels: float = Field(2.0, gt=0, le=100, description="k-means clusters per 100 occupied voxels (paper: 2).")
     algorithm: Literal["elkan", "lloyd"] = Field("elkan", description="k-means algorithm (paper: Elkan).")
+    n_init: int = Field(1, ge=1, le=50, description="k-means restarts (fixed so runs are deterministic and bounded).")
+    max_iter: int = Field(100, ge=1, le=1000, description="k-means iterations per run.")
+    chunk_points: int = Field(
+        0, ge=0,
+        description="Split the points into spatial blocks of at most this many and run k-means per block, with the "
+        "same clusters per voxel (0: one k-means over all points, the paper's behaviour).",
+    )
+    split_disconnected: bool = Field(
+        True,
+        description="Split a k-means cluster whose points fall apart into pieces more than one voxel apart (k-means "
+        "ignores gaps, so one cluster can straddle two branches); False is the paper's behaviour.",
+    )
 
 
 class GraphParams(BaseModel):
     model_config = _FROZEN
     max_gap: float = Field(0.03, gt=0, le=1, description="Edges between clusters further apart than this are removed, m (paper: 30 mm).")
+    edge_weight: Literal["min_distance", "centroid"] = Field(
+        "centroid",
+        description="Dijkstra weight: 'min_distance' between the clusters' points (paper) or the distance between "
+        "cluster centres for clusters within max_gap (shortest paths then follow the branches).",
+    )
+    bridge_holes: bool = Field(
+        True,
+        description="Second pass attaching components still disconnected after Dijkstra across larger gaps (holes in "
+        "the cloud, the paper's named weakness); False is the paper's behaviour.",
+    )
+    bridge_max_gap: float = Field(0.3, gt=0, le=5, description="Largest hole bridged, m.")
+    bridge_direction_weight: float = Field(
+        1.0, ge=0, le=10,
+        description="How much a bridge across a hole is penalised for not following the direction of the branch it "
+        "links (0: nearest link only).",
+    )
+    merge_small_leading: float = Field(
+        0.01, ge=0, lt=1,
+        description="A subtree on the trunk with fewer than this fraction of the branch points that touches a larger "
+        "leading branch is merged into it (0 keeps every subtree, the paper's behaviour).",
+    )
+    min_spur_length: float = Field(
+        0.0, ge=0, le=2,
+        description="Side spurs (leaf chains off a fork) shorter than this are folded into their fork node, m (0: keep).",
+    )
 
 
 class PipelineParams(BaseModel):
