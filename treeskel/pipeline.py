@@ -1,0 +1,317 @@
+"""The whole method: cloud in, tree graph and a label for every input point out.
+
+:func:`run` is what the command line and the service's workers call. It runs the preprocessing
+(stages 1-6: subsample, levelling, ground/noise/outlier filters, major/minor forest; see
+:mod:`treeskel.preprocess`) and then :func:`skeletonise` (stages 7-10: trunk, branch nodes, graph,
+leading branches). :func:`skeletonise` takes any :class:`~treeskel.preprocess.Preprocessed`, which
+is how the benchmarks measure stages 7-10 alone on perfectly preprocessed synthetic trees.
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from treeskel import __version__
+from treeskel import labels as L
+from treeskel.cloud import Cloud
+from treeskel.errors import PipelineError
+from treeskel.params import PipelineParams
+from treeskel.result import Result
+from treeskel.schema import ModelInfo, RunReport, StageTiming, TreeGraph
+from treeskel.stages.branch_nodes import cluster_branches
+from treeskel.stages.graph import build_tree, min_distance_pairs
+from treeskel.stages.leading import depth_order, find_leading_branches
+from treeskel.stages.trunk import Cylinder, find_trunk
+
+Progress = Callable[[str, float], None]
+
+#: Share of the overall progress taken by the preprocessing (stages 1-6).
+PREPROCESS_SHARE = 0.7
+_STAGES = (("trunk", 0.05), ("branch_nodes", 0.1), ("graph", 0.1), ("leading_branches", 0.05))
+
+
+def peak_rss_bytes() -> int:
+    """Peak resident memory of this process so far (Linux reports KiB)."""
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+
+
+class _Clock:
+    """Per-stage timings and progress reports."""
+
+    def __init__(self, progress: Progress | None, start_fraction: float):
+        self.progress = progress
+        self.done = start_fraction
+        self.timings: list[StageTiming] = []
+        self._t = time.perf_counter()
+
+    def stage(self, name: str, share: float) -> None:
+        now = time.perf_counter()
+        self.timings.append(StageTiming(stage=name, seconds=now - self._t, peak_rss_bytes=peak_rss_bytes()))
+        self._t = now
+        self.done = min(1.0, self.done + share)
+        if self.progress is not None:
+            self.progress(name, self.done)
+
+
+def run(
+    cloud: Cloud,
+    params: PipelineParams | None = None,
+    progress: Progress | None = None,
+    models=None,
+) -> Result:
+    """Run the whole pipeline on one tree cloud.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The input, in any frame and at any offset (coordinates in metres).
+    params : PipelineParams, optional
+        Defaults to the paper's values.
+    progress : callable(stage_name, fraction), optional
+        Called after each stage with the overall fraction done (0..1).
+    models : ModelSet, optional
+        The classifiers; the default set (:func:`treeskel.modelstore.load_default`) when omitted.
+
+    Returns
+    -------
+    Result
+        Graph in the input frame, one label per input point, and the run report.
+
+    Raises
+    ------
+    PipelineError
+        When no result is possible (empty cloud, no tree left after filtering).
+    ModelError
+        When no models are given and the default set is missing.
+
+    Examples
+    --------
+    >>> from treeskel.synth import SynthParams, make_tree     # doctest: +SKIP
+    >>> tree = make_tree(SynthParams(seed=1000, n_points=100_000))  # doctest: +SKIP
+    >>> result = run(tree.cloud)                                # doctest: +SKIP
+    >>> result.labels.shape == (len(tree.cloud),)               # doctest: +SKIP
+    True
+    """
+    from treeskel import modelstore, preprocess
+
+    params = params or PipelineParams()
+    started = time.perf_counter()
+    if len(cloud) == 0:
+        raise PipelineError("the cloud has no points")
+    if not np.isfinite(cloud.xyz).all():
+        raise PipelineError("the cloud has non-finite coordinates (NaN or infinity)")
+    if models is None:
+        models = modelstore.load_default()
+
+    def pre_progress(stage: str, fraction: float) -> None:
+        if progress is not None:
+            progress(stage, PREPROCESS_SHARE * float(fraction))
+
+    pre = preprocess.run(cloud, params, models, pre_progress)
+    return skeletonise(cloud, pre, params, progress, models=models, started=started)
+
+
+def skeletonise(
+    cloud: Cloud,
+    pre,
+    params: PipelineParams | None = None,
+    progress: Progress | None = None,
+    *,
+    models=None,
+    started: float | None = None,
+) -> Result:
+    """Stages 7-10 on a preprocessed cloud: trunk, branch nodes, graph, leading branches, labels.
+
+    Parameters
+    ----------
+    cloud : Cloud
+        The input cloud (for its size; labels are per input point).
+    pre : Preprocessed
+        ``transform``, ``sample_index``, ``inverse``, ``xyz``, ``labels``, ``cylinder``, ``warnings``, ``timings``.
+    params : PipelineParams, optional
+    progress : callable, optional
+    models : ModelSet, optional
+        Only used to name the models in the report.
+    started : float, optional
+        ``time.perf_counter()`` at the start of the run, for the total time.
+
+    Returns
+    -------
+    Result
+    """
+    params = params or PipelineParams()
+    started = time.perf_counter() if started is None else started
+    clock = _Clock(progress, PREPROCESS_SHARE)
+    warnings = list(getattr(pre, "warnings", []) or [])
+    xyz = np.asarray(pre.xyz, float)
+    sub_labels = np.asarray(pre.labels, np.int32).copy()
+    inverse = np.asarray(pre.inverse, np.int64)
+    if len(inverse) != len(cloud):
+        raise PipelineError(f"preprocessing mapped {len(inverse)} points, the cloud has {len(cloud)}")
+
+    major = sub_labels == L.UNASSIGNED
+    if not major.any():
+        raise PipelineError(
+            "no woody tree points left after the ground, noise and branch filters: is this a single tree cloud?"
+        )
+
+    # Stage 7: trunk.
+    trunk = find_trunk(xyz, major, pre.cylinder, params.trunk)
+    if trunk is None:
+        warnings.append("no trunk cylinder was found: the trunk is taken as a vertical stem under the lowest branch points")
+        trunk = find_trunk(xyz, major, _fallback_cylinder(xyz[major]), params.trunk)
+    if trunk is None:
+        raise PipelineError("no trunk found: no woody points near the base of the tree")
+    n_trunk = trunk.n_slices
+    clock.stage("trunk", _STAGES[0][1])
+
+    # Stage 8: branch nodes.
+    branch_idx = np.nonzero(major & ~trunk.mask)[0]
+    clusters = cluster_branches(xyz[branch_idx], params.nodes, seed=params.seed)
+    clock.stage("branch_nodes", _STAGES[1][1])
+
+    # Stage 9: graph over trunk slices (0..t-1) and clusters (t..).
+    node_of_sub = np.full(len(xyz), -1, np.int64)
+    node_of_sub[trunk.mask] = trunk.slice_of_point[trunk.mask]
+    node_of_sub[branch_idx] = n_trunk + clusters.cluster_of_point
+    centres = np.vstack([trunk.centres, clusters.centres])
+    in_graph = np.nonzero(node_of_sub >= 0)[0]
+    tree = build_tree(xyz[in_graph], node_of_sub[in_graph], centres, n_trunk, params.graph)
+    clock.stage("graph", _STAGES[2][1])
+
+    # Stage 10: leading branches and labels.
+    sub_points = np.bincount(node_of_sub[in_graph], minlength=len(centres)).astype(float)
+    adjacency = None
+    if params.graph.merge_small_leading > 0:
+        adjacency = min_distance_pairs(xyz[in_graph], node_of_sub[in_graph], params.graph.max_gap)
+    lead = find_leading_branches(
+        tree.parent, tree.reached, n_trunk, centres, sub_points, adjacency, params.graph.merge_small_leading
+    )
+    sub_labels[trunk.mask] = L.TRUNK
+    node_code = np.where(lead.branch_of_node > 0, L.LEADING_BASE + lead.branch_of_node, L.UNASSIGNED).astype(np.int32)
+    node_code[:n_trunk] = L.TRUNK
+    sub_labels[branch_idx] = node_code[node_of_sub[branch_idx]]
+    labels = sub_labels[inverse]
+
+    node_of_input = node_of_sub[inverse]
+    input_points = np.bincount(node_of_input[node_of_input >= 0], minlength=len(centres))
+    radii = np.concatenate([trunk.radii, _cluster_radii(xyz[branch_idx], clusters.cluster_of_point, clusters.n_clusters)])
+    graph = _tree_graph(pre.transform, centres, radii, input_points, lead, tree.reached, n_trunk, labels)
+    clock.stage("leading_branches", _STAGES[3][1])
+
+    timings = _pre_timings(getattr(pre, "timings", None)) + clock.timings
+    counts = {L.name(int(c)): int(n) for c, n in zip(*np.unique(labels, return_counts=True), strict=True)}
+    counts.update(
+        n_subsample=int(len(xyz)),
+        n_nodes=len(graph.nodes),
+        n_trunk_nodes=int(n_trunk),
+        n_leading_branches=len(graph.leading_branches),
+        n_hole_bridges=int(tree.bridges),
+        n_nodes_left_out=int((~tree.reached).sum()),
+    )
+    report = RunReport(
+        treeskel_version=__version__,
+        parameters=params.model_dump(mode="json"),
+        models=_model_infos(models),
+        n_input_points=len(cloud),
+        counts=counts,
+        warnings=warnings,
+        timings=timings,
+        total_seconds=time.perf_counter() - started,
+        peak_memory_bytes=peak_rss_bytes(),
+    )
+    return Result(graph=graph, labels=labels.astype(np.int32), report=report)
+
+
+def _fallback_cylinder(pts: np.ndarray) -> Cylinder | None:
+    """A vertical stem under the lowest woody points, for clouds where no trunk cylinder was fitted."""
+    if len(pts) < 10:
+        return None
+    low = pts[pts[:, 2] <= pts[:, 2].min() + 0.3]
+    centre = np.median(low, axis=0)
+    radius = float(np.clip(np.median(np.linalg.norm(low[:, :2] - centre[:2], axis=1)), 0.01, 1.0))
+    return Cylinder(np.array([centre[0], centre[1], pts[:, 2].min()]), np.array([0.0, 0.0, 1.0]), radius)
+
+
+def _cluster_radii(pts: np.ndarray, cluster: np.ndarray, k: int) -> np.ndarray:
+    """Branch radius per cluster from its covariance: points around an axis at radius r have
+    variance r^2/2 in each of the two directions across it."""
+    if k == 0:
+        return np.zeros(0)
+    cnt = np.maximum(np.bincount(cluster, minlength=k), 1).astype(float)
+    mean = np.column_stack([np.bincount(cluster, pts[:, d], k) for d in range(3)]) / cnt[:, None]
+    rel = pts - mean[cluster]
+    cov = np.empty((k, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = np.bincount(cluster, rel[:, a] * rel[:, b], k) / cnt
+    val = np.linalg.eigvalsh(cov)
+    return np.sqrt(np.maximum(val[:, 0] + val[:, 1], 0.0))
+
+
+def _tree_graph(transform, centres, radii, input_points, lead, reached, n_trunk, labels) -> TreeGraph:
+    """The node tree as a TreeGraph in the input frame; ids: trunk bottom to top, then branches parents first."""
+    transform = np.asarray(transform, float)
+    inv = np.linalg.inv(transform)
+    xyz_in = centres @ inv[:3, :3].T + inv[:3, 3]
+    members = reached.copy()
+    order = np.concatenate([np.arange(n_trunk), depth_order(lead.parent, _branch_mask(members, n_trunk))])
+    new_id = np.full(len(centres), -1, np.int64)
+    new_id[order] = np.arange(len(order))
+    nodes, edges = [], []
+    for old in order:
+        k = int(lead.branch_of_node[old])
+        nodes.append(
+            {
+                "id": int(new_id[old]),
+                "xyz": tuple(float(v) for v in xyz_in[old]),
+                "kind": "trunk" if old < n_trunk else "branch",
+                "leading_branch": k if k > 0 else None,
+                "radius": float(radii[old]) if np.isfinite(radii[old]) else None,
+                "n_points": int(input_points[old]),
+            }
+        )
+        p = int(lead.parent[old])
+        if p >= 0:
+            edges.append(
+                {"source": int(new_id[p]), "target": int(new_id[old]), "length": float(np.linalg.norm(xyz_in[old] - xyz_in[p]))}
+            )
+    lb_points = np.bincount(L.leading_id(labels), minlength=len(lead.base_nodes) + 1)
+    leading = [
+        {"id": k, "base_node": int(new_id[b]), "n_points": int(lb_points[k])}
+        for k, b in enumerate(lead.base_nodes, start=1)
+    ]
+    return TreeGraph(
+        transform=transform.tolist(), root=0, nodes=nodes, edges=edges, leading_branches=leading
+    )
+
+
+def _branch_mask(reached, n_trunk):
+    m = reached.copy()
+    m[:n_trunk] = False
+    return m
+
+
+def _pre_timings(timings) -> list[StageTiming]:
+    if not timings:
+        return []
+    if isinstance(timings, dict):
+        return [StageTiming(stage=str(k), seconds=float(v)) for k, v in timings.items()]
+    out = []
+    for t in timings:
+        out.append(t if isinstance(t, StageTiming) else StageTiming.model_validate(t))
+    return out
+
+
+def _model_infos(models) -> list[ModelInfo]:
+    if models is None:
+        return []
+    infos = getattr(models, "infos", None)
+    infos = infos() if callable(infos) else infos
+    if infos is None:
+        return []
+    return [i if isinstance(i, ModelInfo) else ModelInfo.model_validate(i) for i in infos]

@@ -1,0 +1,129 @@
+"""Stage 8: branch nodes, by k-means over the major-branch points that are not trunk.
+
+The paper runs k-means (Elkan) on the XYZ coordinates with 2 clusters per 100 occupied 1 cm
+voxels; the cluster centres are the branch nodes. Two optional changes:
+
+- ``chunk_points``: k-means costs about n * k per iteration and k grows with n, so one k-means
+  over a big tree is quadratic. Cutting the points into spatial blocks (recursive halving along
+  the longest side) and running k-means per block, with the same clusters per voxel, is linear.
+- ``split_disconnected``: k-means ignores gaps, so one cluster may hold points of two branches
+  that pass close to each other; such a cluster is split into its voxel-connected pieces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.cluster import KMeans
+
+from treeskel.params import NodeParams
+from treeskel.stages.trunk import voxel_components
+
+
+@dataclass(frozen=True)
+class BranchClusters:
+    """Clusters of the branch points.
+
+    Attributes
+    ----------
+    cluster_of_point : ndarray of shape (n,), int64
+        Cluster of each input point (0..k-1).
+    centres : ndarray of shape (k, 3)
+        Mean of each cluster's points.
+    """
+
+    cluster_of_point: np.ndarray
+    centres: np.ndarray
+
+    @property
+    def n_clusters(self) -> int:
+        return len(self.centres)
+
+
+def occupied_voxels(xyz: np.ndarray, size: float) -> int:
+    """Number of distinct voxels of edge ``size`` holding at least one point."""
+    if len(xyz) == 0:
+        return 0
+    ijk = np.floor((xyz - xyz.min(axis=0)) / size).astype(np.int64)
+    return len(np.unique(ijk, axis=0))
+
+
+def _n_clusters(xyz: np.ndarray, params: NodeParams) -> int:
+    k = int(round(params.clusters_per_100_voxels * occupied_voxels(xyz, params.voxel_size) / 100.0))
+    return int(min(max(k, 1), len(xyz)))
+
+
+def _kmeans(xyz: np.ndarray, k: int, params: NodeParams, seed: int) -> np.ndarray:
+    if k <= 1:
+        return np.zeros(len(xyz), np.int64)
+    km = KMeans(
+        n_clusters=k,
+        algorithm=params.algorithm,
+        n_init=params.n_init,
+        max_iter=params.max_iter,
+        random_state=seed,
+    )
+    # Centred coordinates: k-means in float64 at UTM offsets would lose precision in the distances.
+    return km.fit_predict(xyz - xyz.mean(axis=0)).astype(np.int64)
+
+
+def _blocks(index: np.ndarray, xyz: np.ndarray, limit: int) -> list[np.ndarray]:
+    """Recursive halving along the longest side at the median until each block has <= limit points."""
+    out, todo = [], [index]
+    while todo:
+        ind = todo.pop()
+        if len(ind) <= limit:
+            out.append(ind)
+            continue
+        pts = xyz[ind]
+        dim = int(np.argmax(pts.max(axis=0) - pts.min(axis=0)))
+        order = np.argsort(pts[:, dim], kind="stable")
+        half = len(ind) // 2
+        todo.append(ind[order[half:]])
+        todo.append(ind[order[:half]])
+    return out
+
+
+def cluster_branches(xyz: np.ndarray, params: NodeParams = NodeParams(), seed: int = 0) -> BranchClusters:
+    """Cluster branch points into branch nodes.
+
+    Parameters
+    ----------
+    xyz : ndarray of shape (n, 3)
+        Major-branch points that are not trunk, levelled frame.
+    params : NodeParams
+    seed : int
+        k-means seed; the same points and seed give the same clusters.
+
+    Returns
+    -------
+    BranchClusters
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.column_stack([np.linspace(0, 1, 2000), np.zeros(2000), np.zeros(2000)])
+    >>> cluster_branches(pts).n_clusters   # 100 voxels of 1 cm -> 2 clusters
+    2
+    """
+    n = len(xyz)
+    if n == 0:
+        return BranchClusters(np.zeros(0, np.int64), np.zeros((0, 3)))
+    if params.chunk_points and n > params.chunk_points:
+        labels = np.empty(n, np.int64)
+        offset = 0
+        for b, ind in enumerate(_blocks(np.arange(n), xyz, params.chunk_points)):
+            k = _n_clusters(xyz[ind], params)
+            labels[ind] = _kmeans(xyz[ind], k, params, seed + b) + offset
+            offset += k
+    else:
+        labels = _kmeans(xyz, _n_clusters(xyz, params), params, seed)
+    if params.split_disconnected:
+        labels = voxel_components(xyz, params.voxel_size, group=labels)
+    else:
+        _, labels = np.unique(labels, return_inverse=True)
+    k = int(labels.max()) + 1
+    counts = np.bincount(labels, minlength=k).astype(float)
+    centres = np.column_stack([np.bincount(labels, weights=xyz[:, d], minlength=k) for d in range(3)]) / counts[:, None]
+    return BranchClusters(labels.astype(np.int64), centres)

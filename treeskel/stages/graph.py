@@ -1,0 +1,270 @@
+"""Stage 9: the tree graph over trunk and branch nodes.
+
+Nodes are the trunk slices (ids 0..t-1, bottom to top) and the branch clusters (ids t..). Two nodes
+are adjacent when the minimum distance between their points is at most ``max_gap`` (paper: 30 mm).
+A multi-source Dijkstra from all trunk nodes gives every reachable node the trunk node nearest by
+graph distance and its parent on that shortest path, which is the paper's "one graph per trunk
+node, overlapping nodes go to the nearest"; the trunk nodes are chained along z.
+
+With ``edge_weight="centroid"`` the path length is measured between cluster centres instead of by
+the (near-zero, for touching clusters) minimum point distance, so shortest paths follow the branches
+instead of zig-zagging through touching clusters. With ``bridge_holes`` a second pass attaches the
+components that are still disconnected (a hole in the cloud cut the branch) across gaps of up to
+``bridge_max_gap``, smallest gaps first, preferring links along the component's own direction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from treeskel.params import GraphParams
+
+_EPS = 1e-9  # csgraph drops explicit zeros: touching clusters still need an edge
+
+
+@dataclass(frozen=True)
+class Adjacency:
+    """Unordered node pairs (i < j) closer than the query gap and their minimum point distance."""
+
+    i: np.ndarray
+    j: np.ndarray
+    distance: np.ndarray
+
+
+@dataclass(frozen=True)
+class NodeTree:
+    """The rooted tree over nodes.
+
+    Attributes
+    ----------
+    parent : ndarray of shape (n_nodes,), int64
+        Parent node, -1 for the root and for nodes left out (not reached).
+    reached : ndarray of shape (n_nodes,), bool
+        Nodes that are part of the tree.
+    bridges : int
+        Number of links made across holes.
+    """
+
+    parent: np.ndarray
+    reached: np.ndarray
+    bridges: int
+
+
+def min_distance_pairs(xyz: np.ndarray, node: np.ndarray, max_gap: float, chunk: int = 50_000) -> Adjacency:
+    """Minimum point distance between every two nodes whose points come within ``max_gap``.
+
+    Parameters
+    ----------
+    xyz : ndarray of shape (n, 3)
+    node : ndarray of shape (n,), int64
+        Node of each point.
+    max_gap : float
+    chunk : int
+        Points per query block (bounds memory: about ``chunk * neighbours`` pairs at a time).
+
+    Returns
+    -------
+    Adjacency
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> pts = np.array([[0, 0, 0], [0.01, 0, 0], [0.03, 0, 0], [1, 0, 0]], float)
+    >>> a = min_distance_pairs(pts, np.array([0, 0, 1, 2]), 0.05)
+    >>> a.i.tolist(), a.j.tolist(), a.distance.round(3).tolist()
+    ([0], [1], [0.02])
+    """
+    n = len(xyz)
+    n_nodes = int(node.max()) + 1 if n else 0
+    if n == 0:
+        return Adjacency(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    # Spatial order makes each query block compact, so its pairs are few and its tree small.
+    order = np.lexsort((xyz[:, 2], xyz[:, 1], np.floor(xyz[:, 0] / 0.25)))
+    pts, nd = xyz[order] - xyz.mean(axis=0), node[order]
+    tree = cKDTree(pts)
+    keys, dists = [], []
+    for a0 in range(0, n, chunk):
+        sub = cKDTree(pts[a0 : a0 + chunk])
+        rec = sub.sparse_distance_matrix(tree, max_gap, output_type="ndarray")
+        if len(rec) == 0:
+            continue
+        ni = nd[a0 + rec["i"]]
+        nj = nd[rec["j"]]
+        cross = ni < nj  # each unordered pair is seen from both sides; keep one
+        if not cross.any():
+            continue
+        key = ni[cross] * n_nodes + nj[cross]
+        dist = rec["v"][cross]
+        key, dist = _reduce_min(key, dist)
+        keys.append(key)
+        dists.append(dist)
+    if not keys:
+        return Adjacency(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    key, dist = _reduce_min(np.concatenate(keys), np.concatenate(dists))
+    return Adjacency(key // n_nodes, key % n_nodes, dist)
+
+
+def _reduce_min(key: np.ndarray, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    order = np.lexsort((value, key))
+    key, value = key[order], value[order]
+    first = np.ones(len(key), bool)
+    first[1:] = key[1:] != key[:-1]
+    return key[first], value[first]
+
+
+def _weights(adj: Adjacency, centres: np.ndarray, params: GraphParams) -> np.ndarray:
+    if params.edge_weight == "min_distance":
+        return adj.distance + _EPS
+    # Centre distance, plus the gap itself so that a link across a gap costs more than a touching one.
+    return np.linalg.norm(centres[adj.i] - centres[adj.j], axis=1) + adj.distance + _EPS
+
+
+def _shortest_tree(n_nodes, i, j, w, n_trunk):
+    g = coo_matrix((w, (i, j)), shape=(n_nodes, n_nodes)).tocsr()
+    dist, pred, _ = dijkstra(g, directed=False, indices=np.arange(n_trunk), min_only=True, return_predecessors=True)
+    parent = np.where(pred < 0, -1, pred).astype(np.int64)
+    reached = np.isfinite(dist)
+    return parent, reached, dist
+
+
+def build_tree(
+    xyz: np.ndarray,
+    node: np.ndarray,
+    centres: np.ndarray,
+    n_trunk: int,
+    params: GraphParams = GraphParams(),
+) -> NodeTree:
+    """Rooted tree over trunk and branch nodes.
+
+    Parameters
+    ----------
+    xyz : ndarray of shape (n, 3)
+        Points of the trunk and branch nodes, levelled frame.
+    node : ndarray of shape (n,), int64
+        Node of each point: trunk slices are 0..n_trunk-1 (bottom to top), branch clusters follow.
+    centres : ndarray of shape (n_nodes, 3)
+    n_trunk : int
+        Number of trunk nodes (>= 1).
+    params : GraphParams
+
+    Returns
+    -------
+    NodeTree
+        Trunk node s > 0 has parent s - 1; node 0 is the root.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.linspace(0, 0.3, 61)
+    >>> pts = np.column_stack([x, np.zeros(61), np.zeros(61)])
+    >>> node = np.minimum((x / 0.1).astype(int), 2)
+    >>> centres = np.array([[0.05, 0, 0], [0.15, 0, 0], [0.25, 0, 0]])
+    >>> build_tree(pts, node, centres, 1).parent.tolist()
+    [-1, 0, 1]
+    """
+    n_nodes = len(centres)
+    adj = min_distance_pairs(xyz, node, params.max_gap)
+    # Trunk nodes are chained separately; a trunk-trunk edge would let paths run up the trunk.
+    branch_edge = adj.j >= n_trunk
+    adj = Adjacency(adj.i[branch_edge], adj.j[branch_edge], adj.distance[branch_edge])
+    w = _weights(adj, centres, params)
+    parent, reached, _ = _shortest_tree(n_nodes, adj.i, adj.j, w, n_trunk)
+
+    n_bridges = 0
+    if params.bridge_holes and not reached.all():
+        bi, bj, bd = _bridge(xyz, node, centres, parent, reached, adj, params)
+        n_bridges = len(bi)
+        if n_bridges:
+            bw = _weights(Adjacency(bi, bj, bd), centres, params) + bd  # a bridge costs its gap twice
+            parent, reached, _ = _shortest_tree(
+                n_nodes, np.concatenate([adj.i, bi]), np.concatenate([adj.j, bj]), np.concatenate([w, bw]), n_trunk
+            )
+    parent[:n_trunk] = np.arange(-1, n_trunk - 1)
+    reached[:n_trunk] = True
+    return NodeTree(parent=parent, reached=reached, bridges=n_bridges)
+
+
+def _component_axes(xyz, comp_of_point, n_comp):
+    """Principal direction and linearity of each component's points (vectorised covariances)."""
+    cnt = np.bincount(comp_of_point, minlength=n_comp).astype(float)
+    safe = np.maximum(cnt, 1)
+    mean = np.column_stack([np.bincount(comp_of_point, xyz[:, d], n_comp) for d in range(3)]) / safe[:, None]
+    rel = xyz - mean[comp_of_point]
+    cov = np.empty((n_comp, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = np.bincount(comp_of_point, rel[:, a] * rel[:, b], n_comp) / safe
+    val, vec = np.linalg.eigh(cov)
+    axis = vec[:, :, 2]
+    lin = np.where(val[:, 2] > 0, (val[:, 2] - val[:, 1]) / np.maximum(val[:, 2], 1e-18), 0.0)
+    return axis, lin
+
+
+def _bridge(xyz, node, centres, parent, reached, adj, params: GraphParams):
+    """Links across holes: for every still-unreached component, the best link into the reached tree.
+
+    Gap levels grow from ``max_gap`` to ``bridge_max_gap``; at each level every component whose best
+    link is within the level is attached (then it counts as reached for the others), so components
+    are attached smallest gaps first and a chain of fragments is followed fragment by fragment.
+    """
+    n_nodes = len(centres)
+    # Components of the unreached nodes under the max_gap adjacency.
+    keep = ~reached[adj.i] & ~reached[adj.j]
+    g = coo_matrix((np.ones(keep.sum()), (adj.i[keep], adj.j[keep])), shape=(n_nodes, n_nodes))
+    _, raw = connected_components(g, directed=False)
+    comp_ids, renum = np.unique(raw[~reached], return_inverse=True)
+    comp_of_node = np.full(n_nodes, -1, np.int64)
+    comp_of_node[~reached] = renum
+    n_comp = len(comp_ids)
+    if n_comp == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+
+    point_comp = comp_of_node[node]
+    un = point_comp >= 0
+    axis, lin = _component_axes(xyz[un], point_comp[un], n_comp)
+
+    # Direction of the reached tree at each node: from its parent's centre to its own.
+    node_dir = np.zeros((n_nodes, 3))
+    has_parent = parent >= 0
+    node_dir[has_parent] = centres[has_parent] - centres[parent[has_parent]]
+    norm = np.linalg.norm(node_dir, axis=1)
+    node_dir[norm > 0] /= norm[norm > 0, None]
+
+    attached = reached.copy()
+    comp_done = np.zeros(n_comp, bool)
+    bi, bj, bd = [], [], []
+    levels = np.geomspace(params.max_gap * 1.5, params.bridge_max_gap, 6)
+    for level in levels:
+        while True:
+            tree_pts = np.nonzero(attached[node])[0]
+            todo = np.nonzero(un & ~comp_done[np.maximum(point_comp, 0)])[0]
+            if len(todo) == 0 or len(tree_pts) == 0:
+                break
+            dist, near = cKDTree(xyz[tree_pts]).query(xyz[todo], distance_upper_bound=level)
+            ok = np.isfinite(dist)
+            if not ok.any():
+                break
+            p, q, dd = todo[ok], tree_pts[near[ok]], dist[ok]
+            link = xyz[p] - xyz[q]
+            link /= np.maximum(np.linalg.norm(link, axis=1), 1e-12)[:, None]
+            c = point_comp[p]
+            along_comp = np.abs((link * axis[c]).sum(axis=1))
+            along_tree = np.abs((link * node_dir[node[q]]).sum(axis=1))
+            wgt = params.bridge_direction_weight
+            cost = dd * (1 + wgt * lin[c] * (1 - along_comp) + 0.5 * wgt * (1 - along_tree))
+            order = np.lexsort((cost, c))
+            first = np.ones(len(order), bool)
+            first[1:] = c[order[1:]] != c[order[:-1]]
+            best = order[first]
+            for b in best:
+                comp_done[c[b]] = True
+                attached[comp_of_node == c[b]] = True
+                bi.append(node[q[b]])
+                bj.append(node[p[b]])
+                bd.append(dd[b])
+    return np.asarray(bi, np.int64), np.asarray(bj, np.int64), np.asarray(bd, float)

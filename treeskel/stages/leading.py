@@ -1,0 +1,166 @@
+"""Stage 10: leading branches (the subtrees on the trunk) and a label for every point.
+
+Every branch node whose parent is a trunk node starts a subtree; each subtree is a leading branch.
+A tiny subtree that touches a bigger leading branch is usually a piece of that branch which
+happened to reach the trunk first through a neighbouring cluster, so (``merge_small_leading``) it
+is re-hung from the nearest node of the bigger branch; a tiny subtree touching nothing else stays
+a leading branch of its own (the paper's "small trunk branches"). Ids are k = 1.. by size
+(points), largest first, ties by azimuth of the base around the trunk.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from treeskel.stages.graph import Adjacency
+
+
+@dataclass(frozen=True)
+class LeadingBranches:
+    """Leading-branch membership of the nodes.
+
+    Attributes
+    ----------
+    parent : ndarray of shape (n_nodes,), int64
+        Parents after merging small subtrees (-1: root or not in the tree).
+    branch_of_node : ndarray of shape (n_nodes,), int64
+        Leading branch k >= 1 of each branch node in the tree, 0 for trunk nodes and left-out nodes.
+    base_nodes : ndarray of shape (n_branches,), int64
+        Base node of leading branch k at index k - 1.
+    """
+
+    parent: np.ndarray
+    branch_of_node: np.ndarray
+    base_nodes: np.ndarray
+
+
+def _reroot(parent: np.ndarray, new_root: int, attach_to: int) -> None:
+    """Make ``new_root`` the top of its subtree (reversing the path to the old top), then hang it on ``attach_to``."""
+    path = [new_root]
+    while parent[path[-1]] >= 0:  # the old top's parent was set to -2 by the caller
+        path.append(int(parent[path[-1]]))
+    for child, up in zip(path[:-1], path[1:], strict=True):
+        parent[up] = child
+    parent[new_root] = attach_to
+
+
+def depth_order(parent: np.ndarray, members: np.ndarray) -> np.ndarray:
+    """Nodes of ``members`` (bool mask) sorted so that every parent comes before its children."""
+    n = len(parent)
+    depth = np.full(n, -1, np.int64)
+    roots = members & ((parent < 0) | ~members[np.maximum(parent, 0)])
+    depth[roots] = 0
+    frontier = np.nonzero(roots)[0]
+    children = _children(parent, members)
+    d = 0
+    while len(frontier):
+        d += 1
+        nxt = np.concatenate([children[f] for f in frontier]) if len(frontier) else np.zeros(0, np.int64)
+        depth[nxt] = d
+        frontier = nxt
+    order = np.nonzero(members & (depth >= 0))[0]
+    return order[np.lexsort((order, depth[order]))]
+
+
+def _children(parent, members):
+    n = len(parent)
+    kids = [[] for _ in range(n)]
+    for c in np.nonzero(members & (parent >= 0))[0]:
+        kids[parent[c]].append(c)
+    return [np.asarray(k, np.int64) for k in kids]
+
+
+def find_leading_branches(
+    parent: np.ndarray,
+    reached: np.ndarray,
+    n_trunk: int,
+    centres: np.ndarray,
+    node_points: np.ndarray,
+    adjacency: Adjacency,
+    merge_small: float = 0.01,
+) -> LeadingBranches:
+    """Split the node tree into leading branches.
+
+    Parameters
+    ----------
+    parent : ndarray of shape (n_nodes,), int64
+        From :func:`treeskel.stages.graph.build_tree`; trunk nodes are 0..n_trunk-1.
+    reached : ndarray of shape (n_nodes,), bool
+    n_trunk : int
+    centres : ndarray of shape (n_nodes, 3)
+    node_points : ndarray of shape (n_nodes,)
+        Points per node (the size used for ordering and for "small").
+    adjacency : Adjacency
+        Node pairs within the graph's ``max_gap`` (where a small subtree may be re-hung).
+    merge_small : float
+        Subtrees with fewer than this fraction of all branch points are merged when they touch a bigger one.
+
+    Returns
+    -------
+    LeadingBranches
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from treeskel.stages.graph import Adjacency
+    >>> parent = np.array([-1, 0, 1, 1])   # trunk 0, 1; branch 2 on trunk 1, branch 3 on trunk 1
+    >>> lb = find_leading_branches(parent, np.ones(4, bool), 2, np.eye(4, 3), np.array([0, 0, 5, 9]),
+    ...                            Adjacency(np.zeros(0, int), np.zeros(0, int), np.zeros(0)), 0.0)
+    >>> lb.branch_of_node.tolist(), lb.base_nodes.tolist()
+    ([0, 0, 2, 1], [3, 2])
+    """
+    parent = parent.copy()
+    n = len(parent)
+    branch = reached.copy()
+    branch[:n_trunk] = False
+
+    def label_subtrees():
+        top = np.full(n, -1, np.int64)
+        for v in depth_order(parent, branch):
+            p = parent[v]
+            top[v] = v if p < n_trunk else top[p]
+        return top
+
+    top = label_subtrees()
+    total = node_points[branch].sum()
+    if merge_small > 0 and total > 0 and adjacency is not None and len(adjacency.i):
+        bases = np.unique(top[branch])
+        size = np.bincount(top[branch], weights=node_points[branch], minlength=n)
+        small = [b for b in bases if size[b] < merge_small * total]
+        for b in sorted(small, key=lambda b: (size[b], b)):
+            members = top == b
+            if not members.any():
+                continue
+            # Adjacency pairs from this subtree into a bigger leading branch.
+            i, j, d = adjacency.i, adjacency.j, adjacency.distance
+            side_i = members[i] & branch[j] & (top[j] >= 0) & ~members[j]
+            side_j = members[j] & branch[i] & (top[i] >= 0) & ~members[i]
+            own = np.concatenate([i[side_i], j[side_j]])
+            other = np.concatenate([j[side_i], i[side_j]])
+            dist = np.concatenate([d[side_i], d[side_j]])
+            bigger = size[top[other]] > size[b]
+            if not bigger.any():
+                continue
+            k = np.nonzero(bigger)[0][np.argmin(dist[bigger])]
+            target_top = top[other[k]]
+            parent[b] = -2  # marks the old top for _reroot
+            _reroot(parent, int(own[k]), int(other[k]))
+            size[target_top] += size[b]
+            size[b] = 0
+            top[members] = target_top
+
+    top = label_subtrees()
+    bases = np.unique(top[branch])
+    size = np.bincount(top[branch], weights=node_points[branch], minlength=n)[bases]
+    trunk_c = centres[parent[bases]] if len(bases) else np.zeros((0, 3))
+    rel = centres[bases] - trunk_c
+    azimuth = np.mod(np.arctan2(rel[:, 1], rel[:, 0]), 2 * np.pi)
+    order = np.lexsort((bases, azimuth, -size))
+    bases = bases[order]
+    k_of_base = np.zeros(n, np.int64)
+    k_of_base[bases] = np.arange(1, len(bases) + 1)
+    branch_of_node = np.zeros(n, np.int64)
+    branch_of_node[branch] = k_of_base[top[branch]]
+    return LeadingBranches(parent=parent, branch_of_node=branch_of_node, base_nodes=bases)
