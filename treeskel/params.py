@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 _FROZEN = ConfigDict(frozen=True, extra="forbid")
 
@@ -135,6 +135,161 @@ class GraphParams(BaseModel):
     )
 
 
+class GeometryParams(BaseModel):
+    """Branch geometry on the graph (node radii, segments, trunk diameters); see :mod:`treeskel.geometry`."""
+
+    model_config = _FROZEN
+    axis_span: float = Field(0.06, gt=0, le=1, description="Graph distance each side of a node used for its branch axis, m (a few node spacings).")
+    min_points: int = Field(8, ge=5, le=1000, description="Fewest points on a node for a radius fit.")
+    min_coverage_deg: float = Field(
+        100.0, ge=30, le=360,
+        description="A circle fit whose inliers cover less of the circumference is replaced by the half-width fallback "
+        "(circle-fit tests: radius error grows fast below ~100 deg of arc at mm noise).",
+    )
+    fit_tolerance: float = Field(0.002, gt=0, le=0.05, description="Inlier band of the circle fits, m (scanner/photogrammetry noise of 1-3 mm).")
+    max_radius: float = Field(0.6, gt=0, le=5, description="Largest plausible branch or trunk radius, m.")
+    max_fit_points: int = Field(400, ge=20, le=100000, description="Points per fit at most (fixed-seed subset), for speed.")
+    smoothing: Literal["isotonic", "median", "none"] = Field(
+        "isotonic", description="Along-segment smoothing: running median then non-increasing toward the tip, median only, or raw."
+    )
+    smoothing_window: int = Field(5, ge=1, le=51, description="Running-median window, nodes.")
+    default_radius: float = Field(0.01, gt=0, le=1, description="Radius given to a node no fit reaches at all, m.")
+    direction_span: float = Field(0.2, gt=0, le=5, description="Length over which a segment's initial direction (junction angle) is taken, m.")
+    continuation_max_angle_deg: float = Field(
+        45.0, ge=0, le=180, description="A fork's child deviating more than this from its parent never carries the parent's axis on."
+    )
+    into_crown_angle_deg: float = Field(
+        120.0, ge=90, le=180, description="Radial angle from which a segment counts as pointing into the crown (30 deg past sideways)."
+    )
+    radial_min_offset: float = Field(0.1, ge=0, le=5, description="Junctions closer to the trunk axis than this get no radial angle, m.")
+    radial_max_elevation_deg: float = Field(75.0, ge=0, le=90, description="Steeper segments get no radial angle (their horizontal part is noise).")
+    trunk_half_slice: float = Field(0.05, gt=0, le=0.5, description="Half height of the trunk slice fitted at 0.5 m and 1.3 m, m.")
+    trunk_fit_tolerance: float = Field(0.003, gt=0, le=0.05, description="Inlier band of the trunk circle fits, m.")
+
+
+#: Rule names, in the order they are evaluated and reported.
+PRUNING_RULES = ("water_sprout", "competing", "codominant", "inward", "crossing", "narrow_crotch", "crowded", "hanger")
+
+#: Named rule profiles. Every value is documented in ``PruningParams``' field descriptions.
+PRUNING_PROFILES: dict[str, dict[str, object]] = {
+    # A meadow high-stem tree (Oeschberg-type crown: a stem of 1.6-1.8 m, a leader and 3-4 scaffolds):
+    # scaffolds are meant to be thick, cuts are kept small, old trees are rejuvenated over years.
+    "meadow_high_stem": dict(
+        min_diameter=0.01, max_cut_diameter=0.10, collar_offset=0.02, season_cap_share=0.25,
+        sprout_min_elevation_deg=60.0, sprout_max_parent_elevation_deg=45.0, sprout_max_ratio=0.6, sprout_min_order=2,
+        competing_min_ratio=0.5, competing_min_order=2, codominant_min_ratio=0.8, codominant_min_order=2,
+        inward_min_radial_angle_deg=135.0, inward_min_length=0.2, inward_min_order=2,
+        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0,
+        crotch_max_angle_deg=30.0, crotch_min_ratio=0.35, crotch_min_order=1,
+        crowded_min_spacing=0.15, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3,
+        hanger_max_elevation_deg=-40.0, hanger_min_length=0.2, hanger_min_order=2,
+    ),
+    # A central-leader (spindle / slender-spindle) tree: one dominant leader, every branch on it
+    # well under half its diameter, smaller cuts, a lighter season.
+    "central_leader": dict(
+        min_diameter=0.01, max_cut_diameter=0.06, collar_offset=0.02, season_cap_share=0.20,
+        sprout_min_elevation_deg=60.0, sprout_max_parent_elevation_deg=45.0, sprout_max_ratio=0.6, sprout_min_order=2,
+        competing_min_ratio=0.5, competing_min_order=1, codominant_min_ratio=0.75, codominant_min_order=1,
+        inward_min_radial_angle_deg=120.0, inward_min_length=0.2, inward_min_order=2,
+        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0,
+        crotch_max_angle_deg=35.0, crotch_min_ratio=0.35, crotch_min_order=1,
+        crowded_min_spacing=0.2, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3,
+        hanger_max_elevation_deg=-30.0, hanger_min_length=0.2, hanger_min_order=2,
+    ),
+}
+
+
+def _pf(ge: float | None = None, le: float | None = None, doc: str = "") -> object:
+    return Field(None, ge=ge, le=le, description=doc)
+
+
+class PruningParams(BaseModel):
+    """Pruning rules: a named profile plus per-job overrides of any of its values.
+
+    Every field left out (or null) takes the profile's value; ``model_dump()`` shows the effective
+    set. Sources: "Gilman" is E. F. Gilman, *An Illustrated Guide to Pruning* (3rd ed.) and ANSI
+    A300 structural pruning; "Shigo" is A. L. Shigo's natural target pruning (cut outside the
+    branch collar); the orchard values follow common extension guidance for apple (e.g. remove
+    no more than a quarter of the crown per year, water sprouts on top of scaffolds, hangers).
+
+    Examples
+    --------
+    >>> PruningParams().crossing_gap
+    0.03
+    >>> PruningParams(profile="central_leader", hanger_max_elevation_deg=-20).hanger_max_elevation_deg
+    -20.0
+    """
+
+    model_config = _FROZEN
+    profile: Literal["meadow_high_stem", "central_leader"] = Field(
+        "meadow_high_stem", description="Named rule set; its values fill every field not given."
+    )
+    rules: tuple[Literal[PRUNING_RULES], ...] | None = Field(  # type: ignore[valid-type]
+        None, description="Rules to run (default: all of them)."
+    )
+    weights: dict[str, float] | None = Field(
+        None, description="Priority weight per rule (default: competing/codominant 3, crossing 2.5, inward/narrow_crotch 2, "
+        "water_sprout/crowded 1.5, hanger 1: structural faults first, then light and rubbing, then fruit-wood tidying)."
+    )
+    min_diameter: float | None = _pf(0, 1, "Branches thinner at the cut are left alone, m (1 cm: below that the skeleton is unreliable and it is hand pruning).")
+    max_cut_diameter: float | None = _pf(0, 2, "No cut wider than this is proposed, m (large wounds on apple heal badly and decay: about 10 cm on old meadow trees, less on intensive ones).")
+    collar_offset: float | None = _pf(0, 0.3, "Cut this far outside the parent's bark, m (Shigo: just outside the branch collar, 1-3 cm).")
+    season_cap_share: float | None = _pf(0, 1, "Largest share of the crown's wood volume removed in one season (extension guidance: a quarter; a fifth on intensive trees).")
+    sprout_min_elevation_deg: float | None = _pf(-90, 90, "Water sprout: at least this steep, deg (within 30 deg of vertical).")
+    sprout_max_parent_elevation_deg: float | None = _pf(-90, 90, "Water sprout: on a parent no steeper than this, deg (sprouts rise from the top of flattish scaffolds; on an upright parent a vertical shoot is its continuation).")
+    sprout_max_ratio: float | None = _pf(0, 2, "Water sprout: thinner than this share of the parent (thicker ones are competitors).")
+    sprout_min_order: int | None = _pf(1, 20, "Water sprout: order at least this (2: on a scaffold, not on the stem).")
+    competing_min_ratio: float | None = _pf(0, 2, "Competing: diameter over this share of the parent's at the junction (Gilman: under half is a well-attached branch).")
+    competing_min_order: int | None = _pf(1, 20, "Competing: applied from this order (meadow trees keep thick scaffolds on the stem: 2; central leader: 1).")
+    codominant_min_ratio: float | None = _pf(0, 2, "Co-dominant fork: a side child at least this share of the continuing child's diameter (neither dominates).")
+    codominant_min_order: int | None = _pf(1, 20, "Co-dominant fork: applied from this order.")
+    inward_min_radial_angle_deg: float | None = _pf(90, 180, "Inward: radial angle at least this, deg (180 points straight at the trunk; 135 tolerates branches along the crown surface).")
+    inward_min_length: float | None = _pf(0, 10, "Inward: only branches at least this long, m (short fruit spurs are kept).")
+    inward_min_order: int | None = _pf(1, 20, "Inward: applied from this order (scaffolds start at the axis).")
+    crossing_gap: float | None = _pf(0, 1, "Crossing: centre lines closer than the two radii plus this gap, m (touching within a season or two of growth and wind sway).")
+    crossing_min_path: float | None = _pf(0, 20, "Crossing: only pairs at least this far apart along the tree, m (neighbours at a fork are not crossing).")
+    crossing_path_ratio: float | None = _pf(1, 100, "Crossing: path distance over this multiple of the spatial distance (near in space, far along the tree).")
+    crotch_max_angle_deg: float | None = _pf(0, 90, "Narrow crotch: junction angle under this, deg (included bark, weak unions below ~30-35 deg; Gilman).")
+    crotch_min_ratio: float | None = _pf(0, 2, "Narrow crotch: only branches at least this share of the parent (thin shoots at narrow angles are harmless).")
+    crotch_min_order: int | None = _pf(1, 20, "Narrow crotch: applied from this order.")
+    crowded_min_spacing: float | None = _pf(0, 5, "Crowded: side branches closer than this along the parent, m (scaffold and lateral spacing of 15-20 cm).")
+    crowded_max_azimuth_diff_deg: float | None = _pf(0, 180, "Crowded: only neighbours growing to the same side, within this azimuth difference, deg.")
+    crowded_min_ratio: float | None = _pf(0, 2, "Crowded: only branches at least this share of the parent.")
+    hanger_max_elevation_deg: float | None = _pf(-90, 90, "Hanger: pointing down steeper than this, deg (negative: below the horizontal).")
+    hanger_min_length: float | None = _pf(0, 10, "Hanger: only branches at least this long, m.")
+    hanger_min_order: int | None = _pf(1, 20, "Hanger: applied from this order.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _fill_from_profile(cls, data: object) -> object:
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        name = data.get("profile") or "meadow_high_stem"
+        if name not in PRUNING_PROFILES:
+            raise ValueError(f"unknown pruning profile {name!r}; known: {', '.join(PRUNING_PROFILES)}")
+        for key, value in PRUNING_PROFILES[name].items():
+            if data.get(key) is None:
+                data[key] = value
+        if data.get("rules") is None:
+            data["rules"] = PRUNING_RULES
+        weights = dict(_DEFAULT_WEIGHTS)
+        unknown = set(data.get("weights") or {}) - set(PRUNING_RULES)
+        if unknown:
+            raise ValueError(f"weights for unknown rules: {', '.join(sorted(unknown))}")
+        weights.update(data.get("weights") or {})
+        if any(w < 0 for w in weights.values()):
+            raise ValueError("rule weights must be >= 0")
+        data["weights"] = weights
+        return data
+
+
+_DEFAULT_WEIGHTS = {
+    "competing": 3.0, "codominant": 3.0, "crossing": 2.5, "inward": 2.0, "narrow_crotch": 2.0,
+    "water_sprout": 1.5, "crowded": 1.5, "hanger": 1.0,
+}
+
+
 class PipelineParams(BaseModel):
     """All stage parameters; every field has the paper's value (or a documented choice) as default."""
 
@@ -149,3 +304,5 @@ class PipelineParams(BaseModel):
     trunk: TrunkParams = Field(default_factory=TrunkParams)
     nodes: NodeParams = Field(default_factory=NodeParams)
     graph: GraphParams = Field(default_factory=GraphParams)
+    geometry: GeometryParams = Field(default_factory=GeometryParams)
+    pruning: PruningParams = Field(default_factory=PruningParams)
