@@ -27,11 +27,15 @@ from treeskel.evaluate.graphs import fork_graph, match_nodes, reduce_to_forks, v
 from treeskel.evaluate.loading import load_graph, load_labels
 from treeskel.evaluate.params import EvalParams
 from treeskel.evaluate.points import (
+    assign_from_joint,
     assign_points,
     check_labels,
     ground_tree_score,
+    joint_counts,
     major_minor_score,
     noise_filter_score,
+    stage_scores,
+    stages_from_joint,
 )
 from treeskel.evaluate.report import PAPER, EvaluationReport, format_report
 from treeskel.evaluate.skeleton import sample_edges, skeleton_scores, trunk_diameter_at, trunk_diameter_error
@@ -39,8 +43,8 @@ from treeskel.schema.graph import TreeGraph
 
 __all__ = [
     "PAPER", "EvalParams", "EvaluationReport", "assign_points", "check_labels", "evaluate", "fork_graph",
-    "format_report", "ground_tree_score", "load_graph", "load_labels", "major_minor_score", "match_nodes",
-    "noise_filter_score", "reduce_to_forks", "sample_edges", "skeleton_scores", "trunk_diameter_at",
+    "format_report", "ground_tree_score", "joint_counts", "load_graph", "load_labels", "major_minor_score",
+    "match_nodes", "noise_filter_score", "stage_scores", "stages_from_joint", "reduce_to_forks", "sample_edges", "skeleton_scores", "trunk_diameter_at",
     "trunk_diameter_error", "verify_graph",
 ]
 
@@ -102,8 +106,9 @@ def evaluate(
     if (labels is None) != (truth_labels is None):
         raise ReferenceFormatError("give both predicted labels and truth labels, or neither")
     if labels is not None and truth_labels is not None:
-        points = assign_points(labels, truth_labels, population=params.point_population)
-        stages = [ground_tree_score(labels, truth_labels), major_minor_score(labels, truth_labels), noise_filter_score(labels, truth_labels)]
+        joint = joint_counts(labels, truth_labels)  # the one pass over the points
+        points = assign_from_joint(*joint, population=params.point_population)
+        stages = stages_from_joint(joint)
     skeleton = None
     if skeleton_reference is not None:
         skeleton = skeleton_scores(computed, skeleton_reference, tolerance=params.skeleton_tolerance, step=params.sample_step)

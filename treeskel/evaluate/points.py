@@ -29,7 +29,7 @@ MAX_LEADING_ID = 100_000
 
 
 def check_labels(codes: np.ndarray, what: str = "labels") -> np.ndarray:
-    """Validate a label array: 1-D, integer-valued, known codes. Returns it as int64.
+    """Validate a label array: 1-D, integer-valued, known codes. Returns it as an integer array.
 
     Raises
     ------
@@ -49,15 +49,18 @@ def check_labels(codes: np.ndarray, what: str = "labels") -> np.ndarray:
             raise ReferenceFormatError(f"{what} must hold integer label codes, found non-integer values")
     elif a.dtype.kind not in "iub":
         raise ReferenceFormatError(f"{what} must hold integer label codes, got dtype {a.dtype}")
-    a = a.astype(np.int64, copy=False)
-    if a.size:
-        lo, hi = int(a.min()), int(a.max())
-        if lo < 0 or hi >= L.LEADING_BASE + MAX_LEADING_ID + 1:
-            raise ReferenceFormatError(f"{what} has label code {lo if lo < 0 else hi}, outside 0..{L.LEADING_BASE + MAX_LEADING_ID}")
-        present = np.flatnonzero(np.bincount(a[a < L.LEADING_BASE], minlength=L.LEADING_BASE))
-        bad = [int(c) for c in present if c > L.UNASSIGNED]
-        if bad:
-            raise ReferenceFormatError(f"{what} has unknown label code {bad[0]} (codes: 0-4 and 10+k, see treeskel.labels)")
+    if a.size == 0:
+        return a.astype(np.int64)
+    lo, hi = a.min(), a.max()
+    if lo < 0 or hi > L.LEADING_BASE + MAX_LEADING_ID:
+        raise ReferenceFormatError(f"{what} has label code {int(lo if lo < 0 else hi)}, outside 0..{L.LEADING_BASE + MAX_LEADING_ID}")
+    # small integer types are kept (no 10M-element copy); the rest become int64 for bincount
+    if a.dtype not in (np.int8, np.int16, np.int32, np.int64, np.uint8, np.uint16, np.uint32):
+        a = a.astype(np.int64)
+    counts = np.bincount(a, minlength=L.LEADING_BASE)
+    bad = [int(c) for c in np.flatnonzero(counts[: L.LEADING_BASE]) if c > L.UNASSIGNED]
+    if bad:
+        raise ReferenceFormatError(f"{what} has unknown label code {bad[0]} (codes: 0-4 and 10+k, see treeskel.labels)")
     return a
 
 
@@ -67,6 +70,32 @@ def _pair(labels: np.ndarray, truth_labels: np.ndarray) -> tuple[np.ndarray, np.
     if p.shape != t.shape:
         raise ReferenceFormatError(f"predicted labels have {p.size} points but truth labels have {t.size}")
     return p, t
+
+
+def joint_counts(labels: np.ndarray, truth_labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points per (truth code, predicted code) pair: every score here derives from this small table.
+
+    Returns
+    -------
+    truth_codes, predicted_codes : ndarray
+        The distinct codes present, ascending.
+    counts : ndarray of shape (len(truth_codes), len(predicted_codes))
+
+    Examples
+    --------
+    >>> joint_counts(np.array([2, 2, 11]), np.array([2, 11, 11]))[2].tolist()
+    [[1, 0], [1, 1]]
+    """
+    p, t = _pair(labels, truth_labels)
+    tc = np.flatnonzero(np.bincount(t, minlength=1)) if t.size else np.zeros(0, np.int64)
+    pc = np.flatnonzero(np.bincount(p, minlength=1)) if p.size else np.zeros(0, np.int64)
+    t_lut = np.zeros(int(tc.max(initial=0)) + 1, np.int64)
+    t_lut[tc] = np.arange(tc.size)
+    p_lut = np.zeros(int(pc.max(initial=0)) + 1, np.int64)
+    p_lut[pc] = np.arange(pc.size)
+    flat = t_lut[t] * pc.size + p_lut[p]
+    counts = np.bincount(flat, minlength=tc.size * pc.size).reshape(tc.size, pc.size)
+    return tc, pc, counts
 
 
 def assign_points(labels: np.ndarray, truth_labels: np.ndarray, *, population: str = "union") -> PointScores:
@@ -86,29 +115,24 @@ def assign_points(labels: np.ndarray, truth_labels: np.ndarray, *, population: s
     >>> round(s.overall_accuracy, 2), s.leading_branch_map, round(s.rest_pct, 2)
     (83.33, {4: 2, 5: 1}, 16.67)
     """
-    p, t = _pair(labels, truth_labels)
-    tm, pm = L.is_major(t), L.is_major(p)
-    masks = {"union": tm | pm, "truth": tm, "predicted": pm, "both": tm & pm}
-    if population not in masks:
-        raise ValueError(f"population must be one of {sorted(masks)}, got {population!r}")
-    sel = masks[population]
-    t, p = t[sel], p[sel]
-    n = int(t.size)
+    return assign_from_joint(*joint_counts(labels, truth_labels), population=population)
 
-    t_lb = np.where(t >= L.LEADING_BASE, t - L.LEADING_BASE, 0)
-    p_lb = np.where(p >= L.LEADING_BASE, p - L.LEADING_BASE, 0)
-    t_ids = np.flatnonzero(np.bincount(t_lb, minlength=1))
-    t_ids = t_ids[t_ids > 0]
-    p_ids = np.flatnonzero(np.bincount(p_lb, minlength=1))
-    p_ids = p_ids[p_ids > 0]
-    # overlap[i, j]: points of truth branch t_ids[i] predicted as branch p_ids[j]
-    t_pos = np.full(int(t_lb.max(initial=0)) + 1, -1, dtype=np.int64)
-    t_pos[t_ids] = np.arange(t_ids.size)
-    p_pos = np.full(int(p_lb.max(initial=0)) + 1, -1, dtype=np.int64)
-    p_pos[p_ids] = np.arange(p_ids.size)
-    both = (t_lb > 0) & (p_lb > 0)
-    flat = t_pos[t_lb[both]] * max(p_ids.size, 1) + p_pos[p_lb[both]]
-    overlap = np.bincount(flat, minlength=t_ids.size * p_ids.size).reshape(t_ids.size, p_ids.size)
+
+def assign_from_joint(tc: np.ndarray, pc: np.ndarray, counts: np.ndarray, *, population: str = "union") -> PointScores:
+    """:func:`assign_points` from a :func:`joint_counts` table (no pass over the points)."""
+    populations = ("union", "truth", "predicted", "both")
+    if population not in populations:
+        raise ValueError(f"population must be one of {list(populations)}, got {population!r}")
+    tm, pm = L.is_major(tc)[:, None], L.is_major(pc)[None, :]
+    keep = {"union": tm | pm, "truth": tm, "predicted": pm, "both": tm & pm}[population]
+    counts = np.where(np.broadcast_to(keep, counts.shape), counts, 0)
+    n = int(counts.sum())
+
+    # overlap of truth and predicted leading branches, then one-to-one matching on it
+    t_lb, p_lb = tc >= L.LEADING_BASE, pc >= L.LEADING_BASE
+    t_ids, p_ids = tc[t_lb] - L.LEADING_BASE, pc[p_lb] - L.LEADING_BASE
+    t_ids, p_ids = t_ids[counts[t_lb].sum(axis=1) > 0], p_ids[counts[:, p_lb].sum(axis=0) > 0]
+    overlap = counts[np.ix_(np.isin(tc, t_ids + L.LEADING_BASE), np.isin(pc, p_ids + L.LEADING_BASE))]
     lb_map: dict[int, int] = {}
     if overlap.size:
         for i, j in zip(*linear_sum_assignment(-overlap), strict=True):
@@ -120,17 +144,17 @@ def assign_points(labels: np.ndarray, truth_labels: np.ndarray, *, population: s
     n_cls = 1 + t_ids.size + len(unmatched) + 1
     rest = n_cls - 1
     ref_cls = {int(k): 1 + i for i, k in enumerate(t_ids)}
-    t_lut = np.full(L.LEADING_BASE + t_pos.size, rest, dtype=np.int64)
-    t_lut[L.TRUNK] = 0
-    for k, c in ref_cls.items():
-        t_lut[L.LEADING_BASE + k] = c
-    p_lut = np.full(L.LEADING_BASE + p_pos.size, rest, dtype=np.int64)
-    p_lut[L.TRUNK] = 0
-    for j, k in lb_map.items():
-        p_lut[L.LEADING_BASE + j] = ref_cls[k]
-    for i, j in enumerate(unmatched):
-        p_lut[L.LEADING_BASE + j] = 1 + t_ids.size + i
-    conf = np.bincount(t_lut[t] * n_cls + p_lut[p], minlength=n_cls * n_cls).reshape(n_cls, n_cls)
+    pred_cls = {j: ref_cls[k] for j, k in lb_map.items()} | {j: 1 + t_ids.size + i for i, j in enumerate(unmatched)}
+
+    def cls_of(code: int, table: dict[int, int]) -> int:
+        if code == L.TRUNK:
+            return 0
+        return table.get(code - L.LEADING_BASE, rest) if code >= L.LEADING_BASE else rest
+
+    rows_of = np.array([cls_of(int(c), ref_cls) for c in tc], dtype=np.int64)
+    cols_of = np.array([cls_of(int(c), pred_cls) for c in pc], dtype=np.int64)
+    conf = np.zeros((n_cls, n_cls), dtype=np.int64)
+    np.add.at(conf, (rows_of[:, None], cols_of[None, :]), counts)
 
     inverse = {k: j for j, k in lb_map.items()}
     names = ["trunk"] + [f"LB {k}" for k in t_ids] + [f"pred LB {j}" for j in unmatched] + ["rest"]
@@ -150,14 +174,38 @@ def assign_points(labels: np.ndarray, truth_labels: np.ndarray, *, population: s
     )
 
 
-def _binary(name: str, positive: str, truth_pos: np.ndarray, pred_pos: np.ndarray) -> StageScore:
-    conf = np.bincount(2 * truth_pos.astype(np.int64) + pred_pos, minlength=4).reshape(2, 2)
-    tn, fp, fn, tp = (int(v) for v in conf.ravel())
+def _binary(name: str, positive: str, joint, scored, truth_pos, pred_pos) -> StageScore:
+    """A 2x2 confusion from the joint table; ``scored``/``truth_pos``/``pred_pos`` map codes to bools."""
+    tc, pc, counts = joint
+    counts = counts[scored(tc)]
+    tp_row = truth_pos(tc[scored(tc)])
+    pp_col = pred_pos(pc)
+    tp = int(counts[np.ix_(tp_row, pp_col)].sum())
+    fn = int(counts[np.ix_(tp_row, ~pp_col)].sum())
+    fp = int(counts[np.ix_(~tp_row, pp_col)].sum())
+    tn = int(counts[np.ix_(~tp_row, ~pp_col)].sum())
     n = tn + fp + fn + tp
     return StageScore(
         name=name, positive=positive, n_points=n, overall_accuracy=pct(tn + tp, n),
-        precision=pct(tp, tp + fp), recall=pct(tp, tp + fn), confusion=conf.tolist(),
+        precision=pct(tp, tp + fp), recall=pct(tp, tp + fn), confusion=[[tn, fp], [fn, tp]],
     )
+
+
+def stages_from_joint(joint: tuple[np.ndarray, np.ndarray, np.ndarray]) -> list[StageScore]:
+    """Ground/tree, major/minor and noise-filter scores from a :func:`joint_counts` table."""
+    not_ground = lambda c: c != L.GROUND  # noqa: E731
+    noise = lambda c: c == L.NOISE  # noqa: E731
+    all_codes = lambda c: np.ones(c.shape, dtype=bool)  # noqa: E731
+    return [
+        _binary("ground_tree", "tree", joint, all_codes, not_ground, not_ground),
+        _binary("major_minor", "major", joint, L.is_tree, L.is_major, L.is_major),
+        _binary("noise_filter", "noise", joint, not_ground, noise, noise),
+    ]
+
+
+def stage_scores(labels: np.ndarray, truth_labels: np.ndarray) -> list[StageScore]:
+    """Ground/tree, major/minor and noise-filter scores with one pass over the points."""
+    return stages_from_joint(joint_counts(labels, truth_labels))
 
 
 def ground_tree_score(labels: np.ndarray, truth_labels: np.ndarray) -> StageScore:
@@ -168,8 +216,7 @@ def ground_tree_score(labels: np.ndarray, truth_labels: np.ndarray) -> StageScor
     >>> ground_tree_score(np.array([0, 0, 2, 3]), np.array([0, 2, 2, 3])).overall_accuracy
     75.0
     """
-    p, t = _pair(labels, truth_labels)
-    return _binary("ground_tree", "tree", t != L.GROUND, p != L.GROUND)
+    return stage_scores(labels, truth_labels)[0]
 
 
 def major_minor_score(labels: np.ndarray, truth_labels: np.ndarray) -> StageScore:
@@ -180,12 +227,10 @@ def major_minor_score(labels: np.ndarray, truth_labels: np.ndarray) -> StageScor
 
     Examples
     --------
-    >>> major_minor_score(np.array([2, 3, 3, 0]), np.array([2, 3, 11, 0])).overall_accuracy
-    66.66666666666667
+    >>> round(major_minor_score(np.array([2, 3, 3, 0]), np.array([2, 3, 11, 0])).overall_accuracy, 2)
+    66.67
     """
-    p, t = _pair(labels, truth_labels)
-    tree = L.is_tree(t)
-    return _binary("major_minor", "major", L.is_major(t[tree]), L.is_major(p[tree]))
+    return stage_scores(labels, truth_labels)[1]
 
 
 def noise_filter_score(labels: np.ndarray, truth_labels: np.ndarray) -> StageScore:
@@ -197,6 +242,4 @@ def noise_filter_score(labels: np.ndarray, truth_labels: np.ndarray) -> StageSco
     >>> s.precision, s.recall
     (50.0, 50.0)
     """
-    p, t = _pair(labels, truth_labels)
-    keep = t != L.GROUND
-    return _binary("noise_filter", "noise", t[keep] == L.NOISE, p[keep] == L.NOISE)
+    return stage_scores(labels, truth_labels)[2]

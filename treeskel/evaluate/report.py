@@ -25,7 +25,7 @@ PAPER = {
 
 def pct(num: float, den: float) -> float | None:
     """``100 * num / den``, or None for an empty population."""
-    return None if den <= 0 else 100.0 * float(num) / float(den)
+    return None if den <= 0 else 100.0 * (float(num) / float(den))
 
 
 class GroupScore(BaseModel):
