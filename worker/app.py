@@ -1,0 +1,62 @@
+"""The Celery app: ``celery -A worker.app worker``.
+
+OpenMP (used by open3d and scikit-learn) deadlocks in a child forked from a process whose OpenMP
+runtime already started threads. So the prefork parent never imports the algorithms: the task
+module imports ``treeskel.pipeline`` inside the task, in the pool process, after the fork. Pool
+processes are recycled after ``worker_max_tasks_per_child`` jobs. Prefork (not ``solo``) is what
+makes the soft and hard time limits work, and lets the parent survive a job that kills its process.
+
+The parent process also writes a heartbeat key to Redis (``<prefix>:worker:<hostname>``, expiring
+after three periods); ``/readyz`` counts workers by those keys.
+"""
+
+from __future__ import annotations
+
+import os
+
+# One OpenMP thread pool per pool process, sized by the operator; set before anything imports OpenMP.
+os.environ.setdefault("OMP_NUM_THREADS", str(os.cpu_count() or 1))
+os.environ.setdefault("KMP_INIT_AT_FORK", "FALSE")
+
+import socket  # noqa: E402
+import threading  # noqa: E402
+
+import redis  # noqa: E402
+from celery import Celery  # noqa: E402
+from celery.signals import worker_ready, worker_shutdown  # noqa: E402
+
+from service.queue import celery_config  # noqa: E402
+from service.settings import get_settings  # noqa: E402
+
+settings = get_settings()
+app = Celery("treeskel", include=["worker.tasks"])
+app.conf.update(celery_config(settings))
+
+_stop = threading.Event()
+
+
+def _heartbeat(hostname: str) -> None:
+    r = redis.Redis.from_url(settings.redis_url, decode_responses=True)
+    key = settings.key("worker", hostname)
+    period = settings.worker_heartbeat_seconds
+    while not _stop.is_set():
+        try:
+            r.set(key, str(os.getpid()), ex=3 * period)
+        except redis.RedisError:
+            pass  # Redis is away for a moment; the key lapses and /readyz says so
+        _stop.wait(period)
+    try:
+        r.delete(key)
+    except redis.RedisError:
+        pass
+
+
+@worker_ready.connect
+def _start_heartbeat(sender=None, **_) -> None:
+    hostname = getattr(sender, "hostname", None) or f"{socket.gethostname()}-{os.getpid()}"
+    threading.Thread(target=_heartbeat, args=(hostname,), name="treeskel-heartbeat", daemon=True).start()
+
+
+@worker_shutdown.connect
+def _stop_heartbeat(**_) -> None:
+    _stop.set()
