@@ -38,7 +38,7 @@ from treeskel.evaluate.points import (
     stages_from_joint,
 )
 from treeskel.evaluate.report import PAPER, EvaluationReport, format_report
-from treeskel.evaluate.skeleton import sample_edges, skeleton_scores, trunk_diameter_at, trunk_diameter_error
+from treeskel.evaluate.skeleton import measured_diameter, sample_edges, skeleton_scores, trunk_diameter_at, trunk_diameter_error
 from treeskel.schema.graph import TreeGraph
 
 __all__ = [
@@ -114,7 +114,9 @@ def evaluate(
         skeleton = skeleton_scores(computed, skeleton_reference, tolerance=params.skeleton_tolerance, step=params.sample_step)
     diameter = None
     radius_ref = skeleton_reference if skeleton_reference is not None else reference
-    if any(n.kind == "trunk" and n.radius is not None for n in radius_ref.nodes):
+    if any(n.kind == "trunk" and n.radius is not None for n in radius_ref.nodes) or measured_diameter(
+        radius_ref, params.diameter_height
+    ) is not None:
         diameter = trunk_diameter_error(
             computed, radius_ref, height=params.diameter_height, max_extrapolation=params.diameter_max_extrapolation
         )

@@ -127,6 +127,8 @@ class TrunkDiameter(BaseModel):
     reference: float | None = Field(default=None, description="m")
     error: float | None = Field(default=None, description="computed - reference, m")
     error_pct: float | None = Field(default=None, description="error / reference, percent")
+    computed_source: str | None = Field(default=None, description="'trunk measures' (graph.trunk) or 'node radii'.")
+    reference_source: str | None = Field(default=None, description="'trunk measures' (graph.trunk) or 'node radii'.")
     note: str | None = None
 
 

@@ -7,9 +7,11 @@ Skeleton precision/recall
     shares. The sampling adds at most ``step / 2`` of error. Use the full reference skeleton here:
     a fork-only reference replaces curved branches by chords.
 Trunk diameter
-    Trunk nodes (``kind == 'trunk'`` with a radius) are put into the levelled frame with the
-    graph's ``transform`` (z is height above ground) and their radii interpolated linearly at the
-    height. Outside the trunk's height range the nearest node is used when it is within
+    A graph's measured trunk diameter (``graph.trunk.diameter_05`` / ``diameter_13``, from circle
+    fits to the trunk points) is used when it exists for the height. Otherwise trunk nodes
+    (``kind == 'trunk'`` with a radius) are put into the levelled frame with the graph's
+    ``transform`` (z is height above ground) and their radii interpolated linearly at the height.
+    Outside the trunk's height range the nearest node is used when it is within
     ``max_extrapolation``, else there is no value.
 """
 
@@ -133,14 +135,35 @@ def trunk_diameter_error(
     ref_m = None
     if is_identity(reference) and not is_identity(computed):
         ref_m = _transform(computed)
+    dc, src_c = _diameter(computed, height, None, max_extrapolation)
+    dr, src_r = _diameter(reference, height, ref_m, max_extrapolation)
+    if ref_m is not None and src_r == "node radii":
         note = "reference levelled with the computed graph's transform"
-    dc = trunk_diameter_at(computed, height, max_extrapolation=max_extrapolation)
-    dr = trunk_diameter_at(reference, height, transform=ref_m, max_extrapolation=max_extrapolation)
     if dc is None or dr is None:
         missing = [name for name, d in (("computed", dc), ("reference", dr)) if d is None]
         note = f"no trunk radius at {height:g} m in the {' and '.join(missing)} graph"
     err = None if dc is None or dr is None else dc - dr
     return TrunkDiameter(
         height=height, computed=dc, reference=dr, error=err,
-        error_pct=None if err is None or not dr else 100.0 * err / dr, note=note,
+        error_pct=None if err is None or not dr else 100.0 * err / dr,
+        computed_source=src_c, reference_source=src_r, note=note,
     )
+
+
+def measured_diameter(graph: TreeGraph, height: float) -> float | None:
+    """The graph's own trunk measurement at 0.5 m or 1.3 m (``graph.trunk``), if it has one."""
+    trunk = getattr(graph, "trunk", None)
+    if trunk is None:
+        return None
+    for h, name in ((0.5, "diameter_05"), (1.3, "diameter_13")):
+        if abs(height - h) < 1e-9:
+            return getattr(trunk, name, None)
+    return None
+
+
+def _diameter(graph, height, transform, max_extrapolation) -> tuple[float | None, str | None]:
+    d = measured_diameter(graph, height)
+    if d is not None:
+        return d, "trunk measures"
+    d = trunk_diameter_at(graph, height, transform=transform, max_extrapolation=max_extrapolation)
+    return d, None if d is None else "node radii"
