@@ -38,7 +38,13 @@ from treeskel.evaluate.points import (
     stages_from_joint,
 )
 from treeskel.evaluate.report import PAPER, EvaluationReport, format_report
-from treeskel.evaluate.skeleton import measured_diameter, sample_edges, skeleton_scores, trunk_diameter_at, trunk_diameter_error
+from treeskel.evaluate.skeleton import (
+    measured_diameter,
+    sample_edges,
+    skeleton_scores,
+    trunk_diameter_at,
+    trunk_diameter_error,
+)
 from treeskel.schema.graph import TreeGraph
 
 __all__ = [
