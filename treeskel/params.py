@@ -131,6 +131,13 @@ class GraphParams(BaseModel):
     )
     min_spur_length: float = Field(
         0.0, ge=0, le=2,
+    contract_radius: float = Field(
+        0.1, ge=0, le=1,
+        description="Before k-means, pull points towards the branch axis by neighbourhood means of this radius, m, so "
+        "clusters on thick branches are slices with centres on the axis, not patches on the bark (0: the paper's "
+        "k-means on the raw points).",
+    )
+    contract_iterations: int = Field(3, ge=0, le=20, description="Neighbourhood-mean steps of the contraction.")
         description="Side spurs (leaf chains off a fork) shorter than this are folded into their fork node, m (0: keep).",
     )
 
