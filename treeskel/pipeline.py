@@ -23,7 +23,7 @@ from treeskel.params import PipelineParams
 from treeskel.result import Result
 from treeskel.schema import ModelInfo, RunReport, StageTiming, TreeGraph
 from treeskel.stages.branch_nodes import cluster_branches
-from treeskel.stages.graph import build_tree, min_distance_pairs
+from treeskel.stages.graph import build_tree
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.trunk import Cylinder, find_trunk
 
@@ -185,11 +185,8 @@ def skeletonise(
 
     # Stage 10: leading branches and labels.
     sub_points = np.bincount(node_of_sub[in_graph], minlength=len(centres)).astype(float)
-    adjacency = None
-    if params.graph.merge_small_leading > 0:
-        adjacency = min_distance_pairs(xyz[in_graph], node_of_sub[in_graph], params.graph.max_gap)
     lead = find_leading_branches(
-        tree.parent, tree.reached, n_trunk, centres, sub_points, adjacency, params.graph.merge_small_leading
+        tree.parent, tree.reached, n_trunk, centres, sub_points, tree.adjacency, params.graph.merge_small_leading
     )
     sub_labels[trunk.mask] = L.TRUNK
     node_code = np.where(lead.branch_of_node > 0, L.LEADING_BASE + lead.branch_of_node, L.UNASSIGNED).astype(np.int32)

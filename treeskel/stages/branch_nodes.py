@@ -8,6 +8,12 @@ voxels; the cluster centres are the branch nodes. Two optional changes:
   the longest side) and running k-means per block, with the same clusters per voxel, is linear.
 - ``split_disconnected``: k-means ignores gaps, so one cluster may hold points of two branches
   that pass close to each other; such a cluster is split into its voxel-connected pieces.
+- ``contract_radius``: on a thick branch, k-means on surface points makes patches around the bark
+  whose centres lie on the surface, several side by side, so the graph runs in parallel strands
+  with false forks. Clustering points that were first pulled towards the branch axis (each moved
+  by the shift of the mean of its neighbourhood, a few times) makes clusters that are slices
+  across the branch with centres near the axis. Clusters' points and the graph's gaps stay the
+  original points.
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import diags
+from scipy.spatial import cKDTree
 from sklearn.cluster import KMeans
 
 from treeskel.params import NodeParams
@@ -30,7 +38,7 @@ class BranchClusters:
     cluster_of_point : ndarray of shape (n,), int64
         Cluster of each input point (0..k-1).
     centres : ndarray of shape (k, 3)
-        Mean of each cluster's points.
+        Mean of each cluster's (contracted) points: the branch node positions.
     """
 
     cluster_of_point: np.ndarray
@@ -85,6 +93,55 @@ def _blocks(index: np.ndarray, xyz: np.ndarray, limit: int) -> list[np.ndarray]:
     return out
 
 
+def contract(xyz: np.ndarray, radius: float, iterations: int) -> np.ndarray:
+    """Points pulled towards the local centre of mass (the branch axis), by neighbourhood means.
+
+    Works on voxel means (voxel edge ``radius / 4``) weighted by their point counts, so the cost is
+    linear in the points and bounded per voxel; every point moves by the shift of its voxel.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    >>> ring = np.column_stack([0.05 * np.cos(a), 0.05 * np.sin(a), np.zeros(400)])
+    >>> bool(np.abs(contract(ring, 0.1, 3)).max() < 0.02)
+    True
+    """
+    if radius <= 0 or iterations <= 0 or len(xyz) == 0:
+        return xyz
+    origin = xyz.min(axis=0)
+    ijk = np.floor((xyz - origin) / (radius / 4)).astype(np.int64)
+    _, vox, cnt = np.unique(ijk, axis=0, return_inverse=True, return_counts=True)
+    vox = vox.ravel()
+    k = len(cnt)
+    rep = np.column_stack([np.bincount(vox, xyz[:, d] - origin[d], k) for d in range(3)]) / cnt[:, None]
+    pos = rep.copy()
+    w = cnt.astype(float)
+    for _ in range(iterations):
+        tree = cKDTree(pos)
+        near = tree.sparse_distance_matrix(tree, radius, output_type="coo_matrix").tocsr()
+        near.data[:] = 1.0
+        near = near + diags(np.ones(k))  # self pairs at distance 0 are not stored
+        weight = near @ w
+        pos = (near @ (pos * w[:, None])) / weight[:, None]
+    return xyz + (pos - rep)[vox]
+
+
+def _split(xyz: np.ndarray, labels: np.ndarray, voxel: float) -> np.ndarray:
+    """Split clusters into voxel-connected pieces; pieces too small to be a node join the nearest big piece."""
+    pieces = voxel_components(xyz, voxel, group=labels)
+    size = np.bincount(pieces)
+    # A piece is a node of its own when it is a real part of a branch, not a few stray points.
+    min_size = max(10, int(0.25 * np.median(np.bincount(labels))))
+    big = size[pieces] >= min_size
+    if big.all() or not big.any():
+        return np.unique(pieces, return_inverse=True)[1].astype(np.int64)
+    _, near = cKDTree(xyz[big]).query(xyz[~big])
+    pieces = pieces.copy()
+    pieces[~big] = pieces[big][near]
+    return np.unique(pieces, return_inverse=True)[1].astype(np.int64)
+
+
 def cluster_branches(xyz: np.ndarray, params: NodeParams = NodeParams(), seed: int = 0) -> BranchClusters:
     """Cluster branch points into branch nodes.
 
@@ -110,20 +167,22 @@ def cluster_branches(xyz: np.ndarray, params: NodeParams = NodeParams(), seed: i
     n = len(xyz)
     if n == 0:
         return BranchClusters(np.zeros(0, np.int64), np.zeros((0, 3)))
+    moved = contract(xyz, params.contract_radius, params.contract_iterations)
     if params.chunk_points and n > params.chunk_points:
         labels = np.empty(n, np.int64)
         offset = 0
-        for b, ind in enumerate(_blocks(np.arange(n), xyz, params.chunk_points)):
+        for b, ind in enumerate(_blocks(np.arange(n), moved, params.chunk_points)):
+            # The cluster count comes from the original points' voxels, as in the paper.
             k = _n_clusters(xyz[ind], params)
-            labels[ind] = _kmeans(xyz[ind], k, params, seed + b) + offset
+            labels[ind] = _kmeans(moved[ind], k, params, seed + b) + offset
             offset += k
     else:
-        labels = _kmeans(xyz, _n_clusters(xyz, params), params, seed)
+        labels = _kmeans(moved, _n_clusters(xyz, params), params, seed)
     if params.split_disconnected:
-        labels = voxel_components(xyz, params.voxel_size, group=labels)
+        labels = _split(xyz, labels, params.voxel_size)
     else:
         _, labels = np.unique(labels, return_inverse=True)
     k = int(labels.max()) + 1
     counts = np.bincount(labels, minlength=k).astype(float)
-    centres = np.column_stack([np.bincount(labels, weights=xyz[:, d], minlength=k) for d in range(3)]) / counts[:, None]
+    centres = np.column_stack([np.bincount(labels, weights=moved[:, d], minlength=k) for d in range(3)]) / counts[:, None]
     return BranchClusters(labels.astype(np.int64), centres)

@@ -48,14 +48,17 @@ class NodeTree:
         Nodes that are part of the tree.
     bridges : int
         Number of links made across holes.
+    adjacency : Adjacency
+        The node pairs within ``max_gap`` (trunk-trunk pairs excluded).
     """
 
     parent: np.ndarray
     reached: np.ndarray
     bridges: int
+    adjacency: Adjacency
 
 
-def min_distance_pairs(xyz: np.ndarray, node: np.ndarray, max_gap: float, chunk: int = 50_000) -> Adjacency:
+def min_distance_pairs(xyz: np.ndarray, node: np.ndarray, max_gap: float, chunk: int = 20_000) -> Adjacency:
     """Minimum point distance between every two nodes whose points come within ``max_gap``.
 
     Parameters
@@ -65,7 +68,7 @@ def min_distance_pairs(xyz: np.ndarray, node: np.ndarray, max_gap: float, chunk:
         Node of each point.
     max_gap : float
     chunk : int
-        Points per query block (bounds memory: about ``chunk * neighbours`` pairs at a time).
+        Points per slab (bounds memory: about ``chunk * neighbours`` pairs at a time).
 
     Returns
     -------
@@ -83,23 +86,31 @@ def min_distance_pairs(xyz: np.ndarray, node: np.ndarray, max_gap: float, chunk:
     n_nodes = int(node.max()) + 1 if n else 0
     if n == 0:
         return Adjacency(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
-    # Spatial order makes each query block compact, so its pairs are few and its tree small.
-    order = np.lexsort((xyz[:, 2], xyz[:, 1], np.floor(xyz[:, 0] / 0.25)))
-    pts, nd = xyz[order] - xyz.mean(axis=0), node[order]
-    tree = cKDTree(pts)
+    pts = xyz - xyz.mean(axis=0)
+    # Slabs along x bound the memory of the pair list. A pair belongs to the slab whose core holds
+    # its lower-x point; both points lie in that slab's core widened by max_gap.
+    order = np.argsort(pts[:, 0], kind="stable")
+    xs = pts[order, 0]
     keys, dists = [], []
     for a0 in range(0, n, chunk):
-        sub = cKDTree(pts[a0 : a0 + chunk])
-        rec = sub.sparse_distance_matrix(tree, max_gap, output_type="ndarray")
-        if len(rec) == 0:
+        a1 = min(a0 + chunk, n)
+        lo, hi = xs[a0], xs[a1 - 1]
+        e1 = np.searchsorted(xs, hi + max_gap, side="right")
+        ext = order[a0:e1]
+        pairs = cKDTree(pts[ext]).query_pairs(max_gap, output_type="ndarray")
+        if len(pairs) == 0:
             continue
-        ni = nd[a0 + rec["i"]]
-        nj = nd[rec["j"]]
-        cross = ni < nj  # each unordered pair is seen from both sides; keep one
-        if not cross.any():
+        p, q = ext[pairs[:, 0]], ext[pairs[:, 1]]
+        ni, nj = node[p], node[q]
+        cross = ni != nj
+        p, q, ni, nj = p[cross], q[cross], ni[cross], nj[cross]
+        low_x = np.minimum(pts[p, 0], pts[q, 0])
+        mine = (low_x >= lo) & ((low_x < xs[a1]) if a1 < n else True)
+        p, q, ni, nj = p[mine], q[mine], ni[mine], nj[mine]
+        if len(p) == 0:
             continue
-        key = ni[cross] * n_nodes + nj[cross]
-        dist = rec["v"][cross]
+        dist = np.linalg.norm(pts[p] - pts[q], axis=1)
+        key = np.minimum(ni, nj) * n_nodes + np.maximum(ni, nj)
         key, dist = _reduce_min(key, dist)
         keys.append(key)
         dists.append(dist)
@@ -110,11 +121,11 @@ def min_distance_pairs(xyz: np.ndarray, node: np.ndarray, max_gap: float, chunk:
 
 
 def _reduce_min(key: np.ndarray, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    order = np.lexsort((value, key))
+    """Smallest value per distinct key (keys sorted)."""
+    order = np.argsort(key)
     key, value = key[order], value[order]
-    first = np.ones(len(key), bool)
-    first[1:] = key[1:] != key[:-1]
-    return key[first], value[first]
+    start = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+    return key[start], np.minimum.reduceat(value, start)
 
 
 def _weights(adj: Adjacency, centres: np.ndarray, params: GraphParams) -> np.ndarray:
@@ -186,7 +197,7 @@ def build_tree(
             )
     parent[:n_trunk] = np.arange(-1, n_trunk - 1)
     reached[:n_trunk] = True
-    return NodeTree(parent=parent, reached=reached, bridges=n_bridges)
+    return NodeTree(parent=parent, reached=reached, bridges=n_bridges, adjacency=adj)
 
 
 def _component_axes(xyz, comp_of_point, n_comp):
