@@ -131,13 +131,6 @@ class GraphParams(BaseModel):
     )
     min_spur_length: float = Field(
         0.0, ge=0, le=2,
-    contract_radius: float = Field(
-        0.1, ge=0, le=1,
-        description="Before k-means, pull points towards the branch axis by neighbourhood means of this radius, m, so "
-        "clusters on thick branches are slices with centres on the axis, not patches on the bark (0: the paper's "
-        "k-means on the raw points).",
-    )
-    contract_iterations: int = Field(3, ge=0, le=20, description="Neighbourhood-mean steps of the contraction.")
         description="Side spurs (leaf chains off a fork) shorter than this are folded into their fork node, m (0: keep).",
     )
 
@@ -183,25 +176,25 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # scaffolds are meant to be thick, cuts are kept small, old trees are rejuvenated over years.
     "meadow_high_stem": dict(
         min_diameter=0.01, max_cut_diameter=0.10, collar_offset=0.02, season_cap_share=0.25,
-        sprout_min_elevation_deg=60.0, sprout_max_parent_elevation_deg=45.0, sprout_max_ratio=0.6, sprout_min_order=2,
+        sprout_min_elevation_deg=70.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, codominant_min_ratio=0.8, codominant_min_order=2,
         inward_min_radial_angle_deg=135.0, inward_min_length=0.2, inward_min_order=2,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0,
         crotch_max_angle_deg=30.0, crotch_min_ratio=0.35, crotch_min_order=1,
         crowded_min_spacing=0.15, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3,
-        hanger_max_elevation_deg=-40.0, hanger_min_length=0.2, hanger_min_order=2,
+        hanger_max_elevation_deg=-30.0, hanger_min_length=0.2, hanger_min_order=2,
     ),
     # A central-leader (spindle / slender-spindle) tree: one dominant leader, every branch on it
     # well under half its diameter, smaller cuts, a lighter season.
     "central_leader": dict(
         min_diameter=0.01, max_cut_diameter=0.06, collar_offset=0.02, season_cap_share=0.20,
-        sprout_min_elevation_deg=60.0, sprout_max_parent_elevation_deg=45.0, sprout_max_ratio=0.6, sprout_min_order=2,
+        sprout_min_elevation_deg=70.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, codominant_min_ratio=0.75, codominant_min_order=1,
         inward_min_radial_angle_deg=120.0, inward_min_length=0.2, inward_min_order=2,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0,
         crotch_max_angle_deg=35.0, crotch_min_ratio=0.35, crotch_min_order=1,
         crowded_min_spacing=0.2, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3,
-        hanger_max_elevation_deg=-30.0, hanger_min_length=0.2, hanger_min_order=2,
+        hanger_max_elevation_deg=-20.0, hanger_min_length=0.2, hanger_min_order=2,
     ),
 }
 
@@ -242,8 +235,8 @@ class PruningParams(BaseModel):
     max_cut_diameter: float | None = _pf(0, 2, "No cut wider than this is proposed, m (large wounds on apple heal badly and decay: about 10 cm on old meadow trees, less on intensive ones).")
     collar_offset: float | None = _pf(0, 0.3, "Cut this far outside the parent's bark, m (Shigo: just outside the branch collar, 1-3 cm).")
     season_cap_share: float | None = _pf(0, 1, "Largest share of the crown's wood volume removed in one season (extension guidance: a quarter; a fifth on intensive trees).")
-    sprout_min_elevation_deg: float | None = _pf(-90, 90, "Water sprout: at least this steep, deg (within 30 deg of vertical).")
-    sprout_max_parent_elevation_deg: float | None = _pf(-90, 90, "Water sprout: on a parent no steeper than this, deg (sprouts rise from the top of flattish scaffolds; on an upright parent a vertical shoot is its continuation).")
+    sprout_min_elevation_deg: float | None = _pf(-90, 90, "Water sprout: at least this steep over its first metre, deg (within 20 deg of vertical: sprouts shoot straight up).")
+    sprout_min_rise_deg: float | None = _pf(0, 180, "Water sprout: at least this much steeper than its parent at the junction, deg (sprouts rise from the top of flattish scaffolds; on an upright parent a vertical shoot is just its continuation).")
     sprout_max_ratio: float | None = _pf(0, 2, "Water sprout: thinner than this share of the parent (thicker ones are competitors).")
     sprout_min_order: int | None = _pf(1, 20, "Water sprout: order at least this (2: on a scaffold, not on the stem).")
     competing_min_ratio: float | None = _pf(0, 2, "Competing: diameter over this share of the parent's at the junction (Gilman: under half is a well-attached branch).")

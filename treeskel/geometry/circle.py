@@ -1,0 +1,195 @@
+"""Robust circle fits to branch and trunk cross-sections.
+
+A scan or a photogrammetric cloud often sees a branch from one side only and has holes, so a
+centroid-based radius is biased. :func:`fit_circle` samples three-point circles (RANSAC), keeps the
+consensus, refines it by a Huber-weighted geometric least-squares fit and reports how much of the
+circumference the inliers cover. When that coverage is too small to trust the curvature (an arc
+under ~90 degrees), :func:`width_radius` gives a coverage-aware fallback: the half-width of the
+points across their widest direction, which is exact for any coverage of 180 degrees or more.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CircleFit:
+    """Result of :func:`fit_circle`: centre (2,), radius, RMS residual, inlier count and arc coverage."""
+
+    centre: np.ndarray
+    radius: float
+    rms: float
+    n_inliers: int
+    coverage_deg: float
+
+
+def _circumcircles(p1: np.ndarray, p2: np.ndarray, p3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (k, 2) and radii (k,) of the circles through point triples; nan when collinear."""
+    ax, ay = p1[:, 0], p1[:, 1]
+    bx, by = p2[:, 0], p2[:, 1]
+    cx, cy = p3[:, 0], p3[:, 1]
+    d = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+    a2, b2, c2 = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (a2 * (by - cy) + b2 * (cy - ay) + c2 * (ay - by)) / d
+        uy = (a2 * (cx - bx) + b2 * (ax - cx) + c2 * (bx - ax)) / d
+    centres = np.stack([ux, uy], axis=1)
+    radii = np.hypot(ax - ux, ay - uy)
+    bad = np.abs(d) < 1e-15
+    radii[bad] = np.nan
+    return centres, radii
+
+
+def _coverage(uv: np.ndarray, centre: np.ndarray, bins: int = 24) -> float:
+    ang = np.arctan2(uv[:, 1] - centre[1], uv[:, 0] - centre[0])
+    occupied = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * bins).astype(int) % bins)
+    return float(len(occupied) * 360.0 / bins)
+
+
+def _refine(uv: np.ndarray, centre: np.ndarray, radius: float, huber: float, iterations: int = 15):
+    """Gauss-Newton on geometric distances with Huber weights (IRLS)."""
+    c = centre.astype(float).copy()
+    r = float(radius)
+    for _ in range(iterations):
+        diff = uv - c
+        dist = np.hypot(diff[:, 0], diff[:, 1])
+        dist = np.where(dist < 1e-12, 1e-12, dist)
+        res = dist - r
+        a = np.abs(res)
+        w = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-15))
+        # Jacobian of res w.r.t. (cx, cy, r)
+        jac = np.column_stack([-diff[:, 0] / dist, -diff[:, 1] / dist, -np.ones(len(uv))])
+        jw = jac * w[:, None]
+        try:
+            step = np.linalg.solve(jw.T @ jac + 1e-12 * np.eye(3), -(jw.T @ res))
+        except np.linalg.LinAlgError:
+            break
+        c += step[:2]
+        r += step[2]
+        if np.abs(step).max() < 1e-7:
+            break
+    return c, abs(r)
+
+
+def fit_circle(
+    uv: np.ndarray,
+    *,
+    tolerance: float = 0.003,
+    relative_tolerance: float = 0.1,
+    max_radius: float = 1.0,
+    iterations: int = 96,
+    seed: int = 0,
+    max_points: int = 600,
+) -> CircleFit | None:
+    """Fit a circle to 2-D cross-section points, robust to outliers, holes and one-sided coverage.
+
+    Parameters
+    ----------
+    uv : ndarray of shape (m, 2)
+        Points projected into the plane normal to the branch axis, metres.
+    tolerance, relative_tolerance : float
+        A point is an inlier when its distance to the circle is under
+        ``max(tolerance, relative_tolerance * w)``, ``w`` the half-width of the points.
+    max_radius : float
+        Circles larger than this are rejected (a near-straight arc fits any huge circle).
+    iterations : int
+        Number of three-point samples.
+    seed : int
+        Seed of the sampler: the same input and seed give the same fit.
+    max_points : int
+        Larger inputs are thinned by a fixed-seed random subset first.
+
+    Returns
+    -------
+    CircleFit or None
+        None when fewer than 5 points are given or no plausible circle exists.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, np.pi, 60)  # a half circle of radius 5 cm
+    >>> fit = fit_circle(np.c_[0.05 * np.cos(t), 0.05 * np.sin(t)])
+    >>> round(fit.radius, 4), fit.coverage_deg >= 150
+    (0.05, True)
+    """
+    uv = np.asarray(uv, dtype=float)
+    if len(uv) < 5:
+        return None
+    rng = np.random.default_rng(seed)
+    if len(uv) > max_points:
+        uv = uv[np.sort(rng.choice(len(uv), max_points, replace=False))]
+    origin = uv.mean(axis=0)
+    uv = uv - origin
+    m = len(uv)
+    triples = np.stack([rng.choice(m, 3, replace=False) for _ in range(iterations)])
+    centres, radii = _circumcircles(uv[triples[:, 0]], uv[triples[:, 1]], uv[triples[:, 2]])
+    # The tolerance scales with the data's own width, never with a hypothesis' radius: otherwise
+    # huge circles would win by swallowing everything within their wide band.
+    width = width_radius(uv) or 0.0
+    tol = max(tolerance, relative_tolerance * width)
+    # An arc narrower than ~60 degrees cannot pin its curvature; cap the radius accordingly.
+    r_cap = min(max_radius, 4.0 * max(width, tolerance))
+    ok = np.isfinite(radii) & (radii < r_cap) & (radii > 1e-4)
+    if not ok.any():
+        return None
+    centres, radii = centres[ok], radii[ok]
+    dist = np.linalg.norm(uv[None, :, :] - centres[:, None, :], axis=2)
+    res = np.abs(dist - radii[:, None])
+    # MSAC score: truncated squared residuals, so ties between equal inlier counts go to the tighter fit.
+    cost = np.minimum(res, tol).__pow__(2).sum(axis=1)
+    best = int(np.argmin(cost))
+    mask = res[best] < tol
+    if mask.sum() < 5:
+        return None
+    c, r = _refine(uv[mask], centres[best], radii[best], huber=tol / 2)
+    # One re-selection with the refined circle, then a final refinement.
+    d = np.hypot(*(uv - c).T)
+    mask = np.abs(d - r) < tol
+    if mask.sum() < 5 or not (1e-4 < r < r_cap):
+        return None
+    c, r = _refine(uv[mask], c, r, huber=tol / 2)
+    if not (1e-4 < r < r_cap):
+        return None
+    res = np.hypot(*(uv[mask] - c).T) - r
+    return CircleFit(
+        centre=c + origin,
+        radius=float(r),
+        rms=float(np.sqrt(np.mean(res**2))),
+        n_inliers=int(mask.sum()),
+        coverage_deg=_coverage(uv[mask], c),
+    )
+
+
+def width_radius(uv: np.ndarray, low: float = 2.0, high: float = 98.0) -> float | None:
+    """Half the robust extent of cross-section points along their widest direction.
+
+    Exact for any arc of 180 degrees or more and an underestimate below; a fallback when a circle
+    fit cannot be trusted.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, np.pi, 200)
+    >>> round(width_radius(np.c_[0.04 * np.cos(t), 0.04 * np.sin(t)], 0, 100), 3)
+    0.04
+    """
+    uv = np.asarray(uv, dtype=float)
+    if len(uv) < 3:
+        return None
+    centred = uv - uv.mean(axis=0)
+    _, vecs = np.linalg.eigh(centred.T @ centred)
+    proj = centred @ vecs[:, -1]
+    lo, hi = np.percentile(proj, [low, high])
+    return float((hi - lo) / 2)
+
+
+def plane_basis(axis: np.ndarray) -> np.ndarray:
+    """Two unit vectors (2, 3) spanning the plane normal to ``axis``, chosen deterministically."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(a, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(a, u)
+    return np.stack([u, v])

@@ -1,0 +1,148 @@
+"""Pruning candidates from a skeleton graph with geometry: explicit rules, named profiles, a season cap.
+
+:func:`find_candidates` runs every enabled rule of :mod:`treeskel.pruning.rules` on the graph's
+lateral branches, turns each branch that fired at least one rule into a cut at its collar, drops
+cuts made redundant by a cut further down the same branch, scores them, and selects by priority
+until the season's share of the crown's wood volume is used up. Everything is deterministic: ties
+are broken by segment id.
+"""
+
+from __future__ import annotations
+
+from treeskel.errors import ParameterError, TreeskelError
+from treeskel.params import PipelineParams, PruningParams
+from treeskel.pruning.context import Context
+from treeskel.pruning.rules import RULES
+from treeskel.schema import PruningCandidate, PruningReport, RuleHit, TreeGraph
+
+__all__ = ["find_candidates", "priority"]
+
+#: How far past its threshold a measure must be to double a rule's contribution, per unit.
+EXCESS_SCALE = {"deg": 30.0, "ratio": 0.5, "m": 0.05}
+
+
+def priority(hits: list[RuleHit], weights: dict[str, float]) -> float:
+    """Sum over the fired rules of ``weight * (1 + min(1, excess / scale))``.
+
+    A rule that barely fires counts its weight once; one far past its threshold counts up to twice.
+
+    Examples
+    --------
+    >>> h = RuleHit(rule="hanger", measured=-60, threshold=-30, comparison="<=", unit="deg")
+    >>> priority([h], {"hanger": 1.0})
+    2.0
+    """
+    total = 0.0
+    for h in hits:
+        excess = abs(h.measured - h.threshold) / EXCESS_SCALE.get(h.unit, 1.0)
+        total += weights.get(h.rule, 1.0) * (1.0 + min(1.0, excess))
+    return round(total, 6)
+
+
+def _params(params) -> PruningParams:
+    if params is None:
+        return PruningParams()
+    if isinstance(params, PipelineParams):
+        return params.pruning
+    if isinstance(params, PruningParams):
+        return params
+    if isinstance(params, dict):
+        try:
+            return PruningParams.model_validate(params)
+        except ValueError as err:
+            raise ParameterError(f"invalid pruning parameters: {err}") from err
+    raise TreeskelError(f"find_candidates() takes PruningParams, not {type(params).__name__}")
+
+
+def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | dict | None = None) -> PruningReport:
+    """Scored pruning cuts for a tree.
+
+    Parameters
+    ----------
+    graph : TreeGraph
+        A graph with radii and segments (the output of :func:`treeskel.geometry.measure`).
+    params : PruningParams, PipelineParams or dict, optional
+        The profile and any overrides; defaults to the ``meadow_high_stem`` profile.
+
+    Returns
+    -------
+    PruningReport
+        Candidates ordered by priority (id 1 first), each with its cut at the collar in the input
+        frame, the removed node ids, the diameter at the cut, the removed volume, the rules that
+        fired and whether it fits this season's cap.
+
+    Examples
+    --------
+    >>> from treeskel.pruning.examples import sprout_tree
+    >>> report = find_candidates(sprout_tree())
+    >>> [h.rule for h in report.candidates[0].rules]
+    ['water_sprout']
+    """
+    p = _params(params)
+    ctx = Context(graph)
+    lats = {}
+    for sid in sorted(ctx.segments):
+        seg = ctx.segments[sid]
+        if sid == 0 or seg.continues_parent:
+            continue
+        lat = ctx.lateral(sid)
+        if lat is not None:
+            lats[sid] = lat
+    hits: dict[int, list[RuleHit]] = {}
+    for name in p.rules:
+        for sid, hs in RULES[name](ctx, lats, p).items():
+            hits.setdefault(sid, []).extend(hs)
+    warnings: list[str] = []
+    # A cut inside a branch that is cut anyway is redundant: keep the one nearest the trunk.
+    fired = sorted(hits)
+    removed_by = {sid: set(ctx.removed(sid)) for sid in fired}
+    kept = []
+    too_thick = too_thin = 0
+    drafts = []
+    for sid in fired:
+        lat = lats[sid]
+        p_lev, d_lev, diameter = ctx.cut(lat, p.collar_offset)
+        if diameter > p.max_cut_diameter:
+            too_thick += 1
+            continue
+        if diameter < p.min_diameter:
+            too_thin += 1
+            continue
+        drafts.append((sid, lat, p_lev, d_lev, diameter))
+    live = {d[0] for d in drafts}
+    for sid, lat, p_lev, d_lev, diameter in drafts:
+        base = ctx.chain[sid][0]
+        if any(o != sid and base in removed_by[o] for o in live):
+            continue
+        kept.append((sid, lat, p_lev, d_lev, diameter))
+    if too_thick:
+        warnings.append(f"{too_thick} branch(es) matched a rule but are thicker than max_cut_diameter "
+                        f"{p.max_cut_diameter:.2f} m at the cut; left for a decision on site")
+    if too_thin:
+        warnings.append(f"{too_thin} branch(es) matched a rule but are thinner than min_diameter at the cut")
+    scored = []
+    for sid, lat, p_lev, d_lev, diameter in kept:
+        rules = sorted(hits[sid], key=lambda h: p.rules.index(h.rule))
+        scored.append((priority(rules, p.weights), sid, lat, p_lev, d_lev, diameter, rules))
+    scored.sort(key=lambda x: (-x[0], x[1]))
+    cap = p.season_cap_share * ctx.crown_volume
+    used = 0.0
+    candidates = []
+    for rank, (prio, sid, lat, p_lev, d_lev, diameter, rules) in enumerate(scored, start=1):
+        volume = ctx.removed_volume(sid)
+        selected = used + volume <= cap + 1e-12
+        if selected:
+            used += volume
+        cut_xyz, cut_dir = ctx.to_input(p_lev, d_lev)
+        candidates.append(PruningCandidate(
+            id=rank, segment=sid, cut_xyz=cut_xyz, cut_normal=cut_dir,
+            removed_nodes=sorted(int(ctx.topo.ids[k]) for k in ctx.removed(sid)),
+            diameter_at_cut=diameter, removed_volume=volume, rules=rules, priority=prio, selected=selected,
+        ))
+    deferred = sum(not c.selected for c in candidates)
+    if deferred:
+        warnings.append(f"{deferred} cut(s) deferred to a later season by the {p.season_cap_share:.0%} volume cap")
+    return PruningReport(
+        profile=p.profile, parameters=p.model_dump(mode="json"), crown_volume=ctx.crown_volume,
+        season_cap_share=p.season_cap_share, selected_volume=used, candidates=candidates, warnings=warnings,
+    )

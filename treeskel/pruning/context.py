@@ -1,0 +1,154 @@
+"""What the pruning rules look at: the graph's segments as arrays, branch axes, volumes, cut points.
+
+A *lateral* is a segment that does not carry its parent's axis on (``continues_parent`` false);
+its *axis* is the lateral followed by the chain of segments that continue it. Rules judge laterals
+by their axis (a water sprout is vertical over its first metre, not over the few centimetres to its
+first twig), and a cut at a lateral's base removes the lateral's whole subtree.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from treeskel.errors import TreeskelError
+from treeskel.geometry.segments import angle_between, elevation_azimuth, parent_direction, radial_angle, trunk_axis
+from treeskel.geometry.topology import Topology
+from treeskel.schema import Segment, TreeGraph
+
+#: Length of a branch axis over which a lateral's direction is judged, m: long enough to see past
+#: the bend at the collar, short enough that a branch drooping under its own weight far out still
+#: counts by how it leaves its parent.
+AXIS_SPAN = 1.0
+#: Length over which the parent's direction at a junction is taken, m.
+PARENT_SPAN = 0.2
+
+
+@dataclass
+class Lateral:
+    """A lateral segment with the measures the rules use (levelled frame)."""
+
+    seg: Segment
+    junction: int  # topo index
+    chain: list[int]  # topo indices of the segment
+    axis_nodes: list[int]  # topo indices along the axis (the lateral and its continuations)
+    axis_length: float
+    elevation: float  # of the axis chord over AXIS_SPAN, deg
+    azimuth: float
+    parent_elevation: float  # of the parent at the junction, deg
+    junction_angle: float
+    ratio: float  # base diameter / parent diameter at the junction
+    radial_angle: float | None
+    base_diameter: float
+
+
+class Context:
+    """Arrays and helpers derived once from a graph with geometry."""
+
+    def __init__(self, graph: TreeGraph, default_radius: float = 0.01):
+        if not graph.segments:
+            raise TreeskelError("the graph has no segments: run treeskel.geometry.measure before pruning")
+        self.graph = graph
+        self.transform = np.asarray(graph.transform, dtype=float)
+        self.topo = Topology.from_graph(graph)
+        t = self.topo
+        self.radius = np.array(
+            [n.radius if n.radius is not None else default_radius for n in graph.nodes], dtype=float
+        )
+        self.segments = {s.id: s for s in graph.segments}
+        self.chain = {s.id: [t.index[i] for i in s.nodes] for s in graph.segments}
+        self.seg_of = np.full(len(t.ids), -1, dtype=np.int64)
+        for sid, ch in self.chain.items():
+            self.seg_of[ch] = sid
+        self.continuation: dict[int, int] = {}
+        self.children: dict[int, list[int]] = {}
+        for s in sorted(graph.segments, key=lambda s: s.id):
+            if s.parent_segment is not None:
+                self.children.setdefault(s.parent_segment, []).append(s.id)
+                if s.continues_parent:
+                    self.continuation[s.parent_segment] = s.id
+        self.trunk_axis = trunk_axis(t)
+        # Frustum volume of every edge, indexed by its child node.
+        par = t.parent
+        has = par >= 0
+        length = np.zeros(len(t.ids))
+        length[has] = np.linalg.norm(t.pos[has] - t.pos[par[has]], axis=1)
+        r1 = np.where(has, self.radius[np.maximum(par, 0)], 0.0)
+        r2 = self.radius
+        self.edge_volume = np.pi * length * (r1 * r1 + r1 * r2 + r2 * r2) / 3.0
+        self.crown_volume = float(self.edge_volume[~t.is_trunk].sum())
+
+    # -- axes ------------------------------------------------------------------------------
+    def axis_segments(self, sid: int) -> list[int]:
+        out = [sid]
+        while out[-1] in self.continuation:
+            out.append(self.continuation[out[-1]])
+        return out
+
+    def axis_start(self, sid: int) -> int:
+        """The lateral whose axis contains segment ``sid`` (0 for the trunk and what continues it)."""
+        while sid != 0 and self.segments[sid].continues_parent and self.segments[sid].parent_segment is not None:
+            sid = self.segments[sid].parent_segment
+        return sid
+
+    def lateral(self, sid: int) -> Lateral | None:
+        s = self.segments[sid]
+        if sid == 0 or s.junction_node is None or not s.nodes:
+            return None
+        t = self.topo
+        j = t.index[s.junction_node]
+        nodes = [k for a in self.axis_segments(sid) for k in self.chain[a]]
+        pts = np.vstack([t.pos[j][None], t.pos[nodes]])
+        axis_length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+        chord = t.path_point(j, nodes, AXIS_SPAN) - t.pos[j]
+        elev, az = elevation_azimuth(chord)
+        pdir = parent_direction(t, j, PARENT_SPAN)
+        pelev, _ = elevation_azimuth(pdir)
+        init = t.path_point(j, self.chain[sid], PARENT_SPAN) - t.pos[j]
+        pr = self.radius[j]
+        return Lateral(
+            seg=s, junction=j, chain=self.chain[sid], axis_nodes=nodes, axis_length=axis_length,
+            elevation=elev, azimuth=az, parent_elevation=pelev, junction_angle=angle_between(init, pdir),
+            ratio=float(self.radius[self.chain[sid][0]] / pr) if pr > 0 else 0.0,
+            radial_angle=radial_angle(t, self.trunk_axis, t.pos[j], chord, 0.1, 75.0),
+            base_diameter=float(2 * self.radius[self.chain[sid][0]]),
+        )
+
+    # -- what a cut removes ------------------------------------------------------------------
+    def removed(self, sid: int) -> list[int]:
+        return self.topo.subtree(self.chain[sid][0])
+
+    def removed_volume(self, sid: int) -> float:
+        return float(self.edge_volume[self.removed(sid)].sum())
+
+    def cut(self, lat: Lateral, collar_offset: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Cut point and direction (levelled frame) and the diameter there.
+
+        The branch leaves the parent's bark about ``r_parent / sin(junction angle)`` along its axis
+        from the junction (capped for very narrow angles); the cut sits ``collar_offset`` beyond.
+        """
+        t = self.topo
+        rp = self.radius[lat.junction]
+        sin = np.sin(np.radians(max(lat.junction_angle, 1.0)))
+        d = min(rp / max(sin, 0.35), 3 * rp) + collar_offset
+        nodes = lat.axis_nodes
+        p = t.path_point(lat.junction, nodes, d)
+        q = t.path_point(lat.junction, nodes, d + 0.02)
+        direction = q - p
+        if np.linalg.norm(direction) < 1e-9:
+            direction = t.pos[nodes[-1]] - t.pos[lat.junction]
+        direction = direction / max(np.linalg.norm(direction), 1e-12)
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.vstack([t.pos[lat.junction][None],
+                                                                                 t.pos[nodes]]), axis=0), axis=1))])
+        r_along = np.concatenate([[self.radius[nodes[0]]], self.radius[nodes]])
+        diameter = float(2 * np.interp(d, s, r_along))
+        return p, direction, diameter
+
+    def to_input(self, p: np.ndarray, direction: np.ndarray) -> tuple[tuple, tuple]:
+        """Levelled-frame point and direction back to the input frame."""
+        inv = np.linalg.inv(self.transform)
+        q = inv[:3, :3] @ p + inv[:3, 3]
+        v = inv[:3, :3] @ direction
+        v = v / max(np.linalg.norm(v), 1e-12)
+        return tuple(float(x) for x in q), tuple(float(x) for x in v)

@@ -1,0 +1,205 @@
+"""The pruning rules. Each takes the context, the laterals and the parameters and returns, per
+lateral segment id, the :class:`RuleHit` records of why that branch should go.
+
+Every rule judges laterals only: a segment that carries its parent's axis on is the parent itself,
+and cutting it is a reduction of the parent, not a removal. Thresholds and their sources are the
+fields of :class:`treeskel.params.PruningParams`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from treeskel.params import PruningParams
+from treeskel.pruning.context import Context, Lateral
+from treeskel.schema import RuleHit
+
+Hits = dict[int, list[RuleHit]]
+
+
+def _add(hits: Hits, sid: int, hit: RuleHit) -> None:
+    hits.setdefault(sid, []).append(hit)
+
+
+def water_sprout(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    hits: Hits = {}
+    for sid, lat in lats.items():
+        rise = lat.elevation - lat.parent_elevation
+        if (lat.seg.order >= p.sprout_min_order and lat.elevation >= p.sprout_min_elevation_deg
+                and rise >= p.sprout_min_rise_deg and lat.ratio <= p.sprout_max_ratio):
+            _add(hits, sid, RuleHit(
+                rule="water_sprout", measured=lat.elevation, threshold=p.sprout_min_elevation_deg, comparison=">=",
+                unit="deg", detail=f"rises at {lat.elevation:.0f} deg from a parent at {lat.parent_elevation:.0f} deg, "
+                f"{lat.ratio:.2f} of its diameter"))
+    return hits
+
+
+def competing(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    hits: Hits = {}
+    for sid, lat in lats.items():
+        if lat.seg.order >= p.competing_min_order and lat.ratio >= p.competing_min_ratio:
+            _add(hits, sid, RuleHit(
+                rule="competing", measured=lat.ratio, threshold=p.competing_min_ratio, comparison=">=", unit="ratio",
+                detail=f"{lat.ratio:.2f} of the parent's diameter at the junction"))
+    return hits
+
+
+def codominant(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    hits: Hits = {}
+    for sid, lat in lats.items():
+        parent = lat.seg.parent_segment
+        cont = ctx.continuation.get(parent) if parent is not None else None
+        if cont is None or lat.seg.order < p.codominant_min_order:
+            continue
+        if ctx.segments[cont].junction_node != lat.seg.junction_node:
+            continue
+        other = ctx.radius[ctx.chain[cont][0]]
+        share = float(ctx.radius[lat.chain[0]] / other) if other > 0 else 0.0
+        if share >= p.codominant_min_ratio:
+            _add(hits, sid, RuleHit(
+                rule="codominant", measured=share, threshold=p.codominant_min_ratio, comparison=">=", unit="ratio",
+                detail=f"{share:.2f} of the diameter of segment {cont}, which carries the axis on"))
+    return hits
+
+
+def inward(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    hits: Hits = {}
+    for sid, lat in lats.items():
+        if (lat.seg.order >= p.inward_min_order and lat.radial_angle is not None
+                and lat.radial_angle >= p.inward_min_radial_angle_deg and lat.axis_length >= p.inward_min_length):
+            _add(hits, sid, RuleHit(
+                rule="inward", measured=lat.radial_angle, threshold=p.inward_min_radial_angle_deg, comparison=">=",
+                unit="deg", detail=f"grows {lat.radial_angle:.0f} deg off the outward direction, toward the trunk"))
+    return hits
+
+
+def narrow_crotch(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    hits: Hits = {}
+    for sid, lat in lats.items():
+        if (lat.seg.order >= p.crotch_min_order and lat.junction_angle < p.crotch_max_angle_deg
+                and lat.ratio >= p.crotch_min_ratio):
+            _add(hits, sid, RuleHit(
+                rule="narrow_crotch", measured=lat.junction_angle, threshold=p.crotch_max_angle_deg, comparison="<",
+                unit="deg", detail=f"leaves its parent at {lat.junction_angle:.0f} deg"))
+    return hits
+
+
+def hanger(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    hits: Hits = {}
+    for sid, lat in lats.items():
+        if (lat.seg.order >= p.hanger_min_order and lat.elevation <= p.hanger_max_elevation_deg
+                and lat.axis_length >= p.hanger_min_length):
+            _add(hits, sid, RuleHit(
+                rule="hanger", measured=lat.elevation, threshold=p.hanger_max_elevation_deg, comparison="<=",
+                unit="deg", detail=f"points {-lat.elevation:.0f} deg below the horizontal"))
+    return hits
+
+
+def crowded(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    """Side branches of the same parent axis too close along it and to the same side: the thinner goes."""
+    hits: Hits = {}
+    by_axis: dict[int, list[Lateral]] = {}
+    for lat in lats.values():
+        if lat.seg.parent_segment is None or lat.ratio < p.crowded_min_ratio:
+            continue
+        by_axis.setdefault(ctx.axis_start(lat.seg.parent_segment), []).append(lat)
+    for group in by_axis.values():
+        group.sort(key=lambda lat: (ctx.topo.depth[lat.junction], lat.seg.id))
+        for a, b in zip(group, group[1:], strict=False):
+            gap = float(abs(ctx.topo.depth[b.junction] - ctx.topo.depth[a.junction]))
+            daz = abs((a.azimuth - b.azimuth + 180.0) % 360.0 - 180.0)
+            if gap < p.crowded_min_spacing and daz <= p.crowded_max_azimuth_diff_deg:
+                weaker = min((a, b), key=lambda lat: (lat.base_diameter, -ctx.topo.depth[lat.junction], -lat.seg.id))
+                other = b if weaker is a else a
+                _add(hits, weaker.seg.id, RuleHit(
+                    rule="crowded", measured=gap, threshold=p.crowded_min_spacing, comparison="<", unit="m",
+                    detail=f"{gap * 100:.0f} cm from segment {other.seg.id} on the same side ({daz:.0f} deg apart)"))
+    return hits
+
+
+def _lca_depth(ctx: Context, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Depth (path length from the root) of the lowest common ancestor of node pairs (binary lifting)."""
+    t = ctx.topo
+    n = len(t.ids)
+    parent = np.where(t.parent >= 0, t.parent, np.arange(n))
+    level = np.zeros(n, dtype=np.int64)
+    order = np.argsort(t.depth, kind="stable")  # parents are shallower than children
+    for k in order:
+        if t.parent[k] >= 0:
+            level[k] = level[t.parent[k]] + 1
+    up = [parent]
+    for _ in range(max(1, int(level.max()).bit_length())):
+        up.append(up[-1][up[-1]])
+    a, b = a.copy(), b.copy()
+    swap = level[a] < level[b]
+    a[swap], b[swap] = b[swap], a[swap].copy()
+    diff = level[a] - level[b]
+    for k in range(len(up)):
+        m = ((diff >> k) & 1).astype(bool)
+        a[m] = up[k][a[m]]
+    for k in reversed(range(len(up))):
+        m = up[k][a] != up[k][b]
+        a[m], b[m] = up[k][a[m]], up[k][b[m]]
+    lca = np.where(a == b, a, up[0][a])
+    return t.depth[lca]
+
+
+def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: float = 0.02) -> Hits:
+    """Pairs of branch pieces closer than their radii plus a gap, near in space but far along the tree."""
+    t = ctx.topo
+    child = np.flatnonzero(t.parent >= 0)
+    par = t.parent[child]
+    seg_len = np.linalg.norm(t.pos[child] - t.pos[par], axis=1)
+    n_samples = np.maximum(1, np.ceil(seg_len / step).astype(int))
+    edge = np.repeat(np.arange(len(child)), n_samples)
+    frac = (np.concatenate([np.arange(k) for k in n_samples]) + 0.5) / n_samples[edge]
+    a, b = t.pos[par[edge]], t.pos[child[edge]]
+    pts = a + frac[:, None] * (b - a)
+    rad = ctx.radius[par[edge]] * (1 - frac) + ctx.radius[child[edge]] * frac
+    depth = t.depth[par[edge]] + frac * seg_len[edge]
+    reach = 2 * float(rad.max()) + p.crossing_gap
+    pairs = cKDTree(pts).query_pairs(reach, output_type="ndarray")
+    if len(pairs) == 0:
+        return {}
+    i, j = pairs[:, 0], pairs[:, 1]
+    dist = np.linalg.norm(pts[i] - pts[j], axis=1)
+    clear = dist - rad[i] - rad[j]
+    close = clear < p.crossing_gap
+    i, j, dist, clear = i[close], j[close], dist[close], clear[close]
+    if len(i) == 0:
+        return {}
+    path = depth[i] + depth[j] - 2 * _lca_depth(ctx, child[edge[i]], child[edge[j]])
+    far = (path >= p.crossing_min_path) & (path >= p.crossing_path_ratio * dist)
+    i, j, clear = i[far], j[far], clear[far]
+    hits: Hits = {}
+    best: dict[int, tuple[float, int]] = {}
+    for ii, jj, c in zip(i, j, clear, strict=True):
+        sa, sb = ctx.axis_start(int(ctx.seg_of[child[edge[ii]]])), ctx.axis_start(int(ctx.seg_of[child[edge[jj]]]))
+        if sa == sb:
+            continue
+        # The thinner branch at the contact goes; never the trunk or what continues it.
+        cands = [(rad[ii], sa, sb), (rad[jj], sb, sa)]
+        cands = [c_ for c_ in cands if c_[1] != 0 and c_[1] in lats]
+        if not cands:
+            continue
+        _, victim, other = min(cands, key=lambda x: (round(float(x[0]), 5), -x[1]))
+        if victim not in best or (float(c), other) < best[victim]:
+            best[victim] = (float(c), other)
+    for victim, (c, other) in sorted(best.items()):
+        _add(hits, victim, RuleHit(
+            rule="crossing", measured=c, threshold=p.crossing_gap, comparison="<", unit="m",
+            detail=f"{max(c, 0.0) * 100:.1f} cm of clearance to segment {other}"))
+    return hits
+
+
+RULES = {
+    "water_sprout": water_sprout,
+    "competing": competing,
+    "codominant": codominant,
+    "inward": inward,
+    "crossing": crossing,
+    "narrow_crotch": narrow_crotch,
+    "crowded": crowded,
+    "hanger": hanger,
+}
