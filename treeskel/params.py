@@ -103,6 +103,13 @@ class NodeParams(BaseModel):
         description="Split a k-means cluster whose points fall apart into pieces more than one voxel apart (k-means "
         "ignores gaps, so one cluster can straddle two branches); False is the paper's behaviour.",
     )
+    contract_radius: float = Field(
+        0.1, ge=0, le=1,
+        description="Before k-means, pull points towards the branch axis by neighbourhood means of this radius, m, so "
+        "clusters on thick branches are slices with centres on the axis, not patches on the bark (0: the paper's "
+        "k-means on the raw points).",
+    )
+    contract_iterations: int = Field(3, ge=0, le=20, description="Neighbourhood-mean steps of the contraction.")
 
 
 class GraphParams(BaseModel):
