@@ -41,7 +41,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("graph", metavar="GRAPH.json", help="the computed graph (e.g. the pipeline's graph.json)")
-    p.add_argument("reference", metavar="REFERENCE.json", help="the reference fork graph, same coordinates")
+    p.add_argument(
+        "reference", metavar="REFERENCE.json",
+        help="the reference fork graph in the same coordinates: a graph.json, or a CSV table of picked "
+        "points with columns id,x,y,z,parent[,leading_branch]",
+    )
     p.add_argument(
         "--labels", metavar="FILE",
         help="predicted per-point labels: .npy, .npz with a 'labels' array, or PLY/LAS with a 'label' field",
