@@ -1,0 +1,496 @@
+"""Designing one tree: trunk, scaffolds, laterals, minor shoots and planted pruning defects.
+
+All lengths in metres, angles in degrees, in the levelled local frame (see
+:mod:`treeskel.synth.architecture`). The design draws every random number from the one Generator
+it is given, in a fixed order, so a seed gives one tree.
+
+Natural branches are grown so that they do not look like pruning targets: laterals are at most
+0.45 of their parent's radius, never point into the crown, never hang below -10 deg. The planted
+defects are the deliberate exceptions (see :data:`DEFECT_KINDS`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from treeskel.synth.architecture import (
+    MAJOR_MIN_LENGTH,
+    MAJOR_MIN_RADIUS,
+    MAJOR_STEP,
+    MINOR_MAX_RADIUS,
+    MINOR_MIN_RADIUS,
+    MINOR_STEP,
+    TRUNK_STEP,
+    UP,
+    Architecture,
+    Axis,
+    _Builder,
+    _elevation,
+    _unit,
+    direction,
+    grow,
+)
+
+DEFECT_KINDS = ("water_sprout", "competing", "inward", "crossing", "hanger")
+
+
+def _radial(p: np.ndarray) -> np.ndarray:
+    h = np.array([p[0], p[1], 0.0])
+    n = np.linalg.norm(h)
+    return h / n if n > 1e-6 else np.array([1.0, 0, 0])
+
+
+def _exit_step(r_parent: float, d_parent: np.ndarray, d_child: np.ndarray) -> float:
+    """Distance along the child axis to leave the parent's tube."""
+    sin = np.linalg.norm(np.cross(_unit(d_parent), _unit(d_child)))
+    return float(min(r_parent / max(sin, 0.35), 3 * r_parent) + 0.005)
+
+
+def _axis_dir(ax: Axis, j: int) -> np.ndarray:
+    k = min(j, len(ax.pts) - 2)
+    return _unit(ax.pts[k + 1] - ax.pts[k])
+
+
+class CrownDesigner:
+    def __init__(self, rng: np.random.Generator, pipe_exponent: float, size: float):
+        self.rng = rng
+        self.b = _Builder(rng, pipe_exponent)
+        self.size = size
+
+    # --- minor shoots -------------------------------------------------------------------
+    def minor(self, parent: Axis, j: int, r0: float, kind: str, d0: np.ndarray, length: float) -> Axis:
+        rng = self.rng
+        start = parent.pts[j]
+        first = _exit_step(parent.r_in[j], _axis_dir(parent, j), d0)
+        if kind == "sprout":
+            trop, curv, lo, hi = (lambda f: 1.2), 0.4, 40.0, 90.0
+        else:
+            up = rng.uniform(-0.2, 0.8)
+            trop, curv, lo, hi = (lambda f, up=up: up), 0.9, -35.0, 85.0
+        pts, s = grow(rng, start, d0, max(length, first + 0.02), MINOR_STEP, first, curv, trop, lo, hi)
+        tip = max(0.0012, 0.3 * r0)
+        r = r0 + (tip - r0) * (s / s[-1])
+        ax = self.b.add(
+            parent=parent.id,
+            parent_node=j,
+            kind=kind,
+            order=parent.order + 1,
+            leading=parent.leading,
+            major=False,
+            pts=pts,
+            r_in=r,
+            r_out=r.copy(),
+        )
+        return ax
+
+    def shoots(self, ax: Axis, s: np.ndarray, busy: set[int], density: float) -> list[tuple]:
+        """Plan minor shoots along a major axis: (node, kind, radius, direction, length)."""
+        rng = self.rng
+        plans = []
+        n = len(ax.pts)
+        for j in range(2, n - 1):
+            if any(abs(j - b) <= 1 for b in busy):
+                continue
+            if rng.random() > density * (s[j] - s[j - 1]):
+                continue
+            d = _axis_dir(ax, j)
+            horizontalish = _elevation(d) < 50
+            u = rng.random()
+            if horizontalish and u < 0.22:
+                kind = "sprout"
+                length = rng.uniform(0.25, 1.0) * self.size
+                rad = rng.uniform(0.0035, MINOR_MAX_RADIUS)
+                dd = direction(UP, rng.uniform(0, 15), rng.uniform(0, 2 * np.pi))
+            elif u < 0.37:
+                kind = "spur"
+                length = rng.uniform(0.03, 0.1)
+                rad = rng.uniform(0.003, 0.006)
+                dd = direction(d, rng.uniform(40, 90), rng.uniform(0, 2 * np.pi))
+            else:
+                kind = "shoot"
+                length = float(np.exp(rng.uniform(np.log(0.08), np.log(0.6)))) * self.size
+                rad = float(
+                    np.clip((0.0018 + 0.009 * length) * rng.uniform(0.8, 1.2), MINOR_MIN_RADIUS, MINOR_MAX_RADIUS)
+                )
+                dd = direction(d, rng.uniform(30, 75), rng.uniform(0, 2 * np.pi))
+                if _elevation(dd) < -30:
+                    dd = _unit(dd + UP)
+            plans.append((j, kind, rad, dd, length))
+        return plans
+
+    # --- major axes ---------------------------------------------------------------------
+    def laterals(self, ax: Axis, s: np.ndarray, order: int) -> list[dict]:
+        """Plan natural major laterals (they may still end up minor if too thin)."""
+        rng = self.rng
+        L = s[-1]
+        plans = []
+        pos = max(0.35, 0.12 * L) + rng.uniform(0, 0.2)
+        roll_prev = rng.uniform(0, 2 * np.pi)
+        while pos < 0.85 * L:
+            j = int(np.searchsorted(s, pos))
+            if 2 <= j < len(s) - 3:
+                d = _axis_dir(ax, j)
+                best = None
+                for _ in range(16):
+                    roll = roll_prev + np.pi + rng.normal(0, 0.8)
+                    dd = direction(d, rng.uniform(35, 62), roll)
+                    el = _elevation(dd)
+                    outward = _radial(ax.pts[j]) @ _unit(np.array([dd[0], dd[1], 0.0]) + 1e-9)
+                    if -10 < el < 72 and (outward > 0.05 or np.hypot(*ax.pts[j][:2]) < 0.3):
+                        best = (roll, dd)
+                        break
+                if best is not None:
+                    roll_prev = best[0]
+                    remaining = L - s[j]
+                    length = min(remaining * rng.uniform(0.4, 0.75) + 0.2, 1.8 * self.size)
+                    plans.append(
+                        {
+                            "node": j,
+                            "ratio": rng.uniform(0.3, 0.45),
+                            "dir": best[1],
+                            "length": length,
+                            "kind": "lateral",
+                            "order": order + 1,
+                        }
+                    )
+            pos += rng.uniform(0.3, 0.6) * self.size
+        return plans
+
+    def major(
+        self,
+        parent: Axis | None,
+        j: int,
+        kind: str,
+        order: int,
+        leading: int,
+        r0: float,
+        pts,
+        s,
+        taper: float,
+        children: list[dict],
+        shoot_density: float,
+        defect: str | None = None,
+        max_order: int = 3,
+    ) -> Axis:
+        """Finish a major axis whose geometry is grown: radii, children, tip extension."""
+        rng = self.rng
+        ax = self.b.add(
+            parent=-1 if parent is None else parent.id,
+            parent_node=j,
+            kind=kind,
+            order=order,
+            leading=leading,
+            major=True,
+            pts=pts,
+            defect=defect,
+        )
+        busy = {c["node"] for c in children}
+        shoots = self.shoots(ax, s, busy, shoot_density)
+        forks: dict[int, list[dict]] = {}
+        for c in children:
+            forks.setdefault(c["node"], []).append(c)
+        for sh in shoots:
+            forks.setdefault(sh[0], []).append({"radius": min(sh[2], 0.45 * r0), "minor": sh})
+        for _ in range(2):
+            end = self.b.radii(ax, s.copy(), r0, taper, forks, major=True)
+            demoted = False
+            for c in children:
+                if (
+                    "minor" not in c
+                    and c["node"] < end
+                    and (c.get("r", 1) < MAJOR_MIN_RADIUS or c["length"] < MAJOR_MIN_LENGTH)
+                ):
+                    rad = min(MINOR_MAX_RADIUS * rng.uniform(0.75, 1.0), 0.45 * c.get("r", 1))
+                    c.pop("ratio", None)
+                    c["radius"] = rad
+                    c["minor"] = (c["node"], "shoot", rad, c["dir"], min(c["length"], 0.6))
+                    demoted = True
+            if not demoted:
+                break
+        ax.pts = pts[:end]
+        for c in [c for cs in forks.values() for c in cs]:
+            if c["node"] >= end if "node" in c else c["minor"][0] >= end:
+                continue
+            if "minor" in c:
+                jj, k, _, dd, length = c["minor"]
+                self.minor(ax, jj, c["r"], k, dd, length)
+            else:
+                self.child_major(ax, c, max_order)
+        # a thin extension shoot continues every major tip
+        tip = len(ax.pts) - 1
+        if tip >= 1:
+            r_ext = min(MINOR_MAX_RADIUS * rng.uniform(0.7, 1.0), 0.65 * ax.r_in[tip])
+            d = _axis_dir(ax, tip)
+            self.minor(ax, tip, r_ext, "extension", d, rng.uniform(0.15, 0.45) * self.size)
+        return ax
+
+    def child_major(self, parent: Axis, c: dict, max_order: int) -> Axis:
+        rng = self.rng
+        j = c["node"]
+        d0 = c["dir"]
+        first = _exit_step(parent.r_in[j], _axis_dir(parent, j), d0)
+        kind = c["kind"]
+        L = c["length"]
+        if kind == "lateral":
+            up = rng.uniform(-0.05, 0.3)
+            droop = rng.uniform(0.0, 0.35)
+            pts, s = grow(rng, parent.pts[j], d0, L, MAJOR_STEP, first, 0.45, lambda f: up - droop * f, -10, 75)
+        else:
+            pts, s = c["grow"](first)
+        taper = np.log(max(c["r"] / max(0.011, 0.35 * c["r"]), 1.01)) / max(s[-1], 0.1) * 0.6
+        kids = []
+        if kind == "lateral" and c["order"] < max_order and L > 0.9:
+            kids = self.laterals_light(pts, s, c["order"])
+        return self.major(
+            parent,
+            j,
+            kind,
+            c["order"],
+            parent.leading,
+            c["r"],
+            pts,
+            s,
+            taper,
+            kids,
+            shoot_density=6.0,
+            defect=c.get("defect"),
+        )
+
+    def laterals_light(self, pts, s, order):
+        tmp = Axis(id=-1, parent=-1, parent_node=0, kind="tmp", order=order, leading=0, major=True, pts=pts)
+        return [p for p in self.laterals(tmp, s, order) if p["length"] >= MAJOR_MIN_LENGTH]
+
+
+def design(
+    rng: np.random.Generator,
+    clear_stem: float,
+    n_leading: int,
+    trunk_radius: float,
+    pipe_exponent: float,
+    defects: list[str],
+) -> Architecture:
+    """Draw one tree."""
+    size = rng.uniform(0.85, 1.15)
+    cd = CrownDesigner(rng, pipe_exponent, size)
+    a = pipe_exponent
+    # --- trunk ----------------------------------------------------------------------------
+    zone = rng.uniform(0.2, 0.45)
+    n_j = n_leading - 1
+    heights = clear_stem + zone * np.linspace(0, 1, n_j) ** rng.uniform(0.8, 1.2)
+    lean = np.radians(rng.uniform(0, 3))
+    lean_az = rng.uniform(0, 2 * np.pi)
+    d0 = np.array([np.sin(lean) * np.cos(lean_az), np.sin(lean) * np.sin(lean_az), np.cos(lean)])
+    tpts, ts = grow(
+        rng, np.zeros(3), d0, heights[-1] / np.cos(lean) + 0.1, TRUNK_STEP, TRUNK_STEP, 0.04, lambda f: 0.05, 75, 90
+    )
+    jn = [int(np.argmin(np.abs(tpts[:, 2] - h))) for h in heights]
+    for i in range(1, len(jn)):
+        jn[i] = max(jn[i], jn[i - 1] + 1)
+    top = jn[-1]
+    tpts, ts = tpts[: top + 1], ts[: top + 1]
+    flare = rng.uniform(0.12, 0.35)
+    taper_t = rng.uniform(0.01, 0.05)
+    r_base = trunk_radius * np.exp(taper_t * 1.0)
+    r_in = r_base * np.exp(-taper_t * ts) * (1 + flare * np.exp(-tpts[:, 2] / 0.12))
+    r_out = r_in.copy()
+    trunk = cd.b.add(
+        parent=-1, parent_node=0, kind="trunk", order=0, leading=0, major=True, pts=tpts, r_in=r_in, r_out=r_out
+    )
+    # scaffold sizes by the pipe model: each junction takes a share of the remaining r**a
+    scaffold_nodes = []
+    scaffold_r = []
+    for i, j in enumerate(jn):
+        r = r_in[j] if i == 0 else r_out[jn[i - 1]] * np.exp(-taper_t * (ts[j] - ts[jn[i - 1]]))
+        r_in[j] = r
+        remaining = n_leading - i
+        if i < len(jn) - 1:
+            share = rng.uniform(0.8, 1.2) / remaining
+            rs = (share * r**a) ** (1 / a)
+            rest = (r**a - rs**a) ** (1 / a)
+            scaffold_nodes.append(j)
+            scaffold_r.append(rs)
+            r_out[j] = rest
+            r_out[j + 1 : jn[i + 1] + 1] = rest * np.exp(-taper_t * (ts[j + 1 : jn[i + 1] + 1] - ts[j]))
+            r_in[j + 1 : jn[i + 1] + 1] = r_out[j + 1 : jn[i + 1] + 1]
+        else:
+            u = rng.uniform(0.4, 0.6)
+            for w in (u, 1 - u):
+                scaffold_nodes.append(j)
+                scaffold_r.append((w * r**a) ** (1 / a))
+            r_out[j] = 0.0
+    # --- scaffold geometry first (crossing defects aim at a neighbour) ----------------------
+    n = n_leading
+    az0 = rng.uniform(0, 2 * np.pi)
+    az = az0 + 2 * np.pi * np.arange(n) / n + rng.normal(0, 0.12 * 2 * np.pi / n, n)
+    az = az[rng.permutation(n)]
+    sc = []
+    for k in range(n):
+        j = scaffold_nodes[k]
+        theta = rng.uniform(40, 70)
+        dd = np.array(
+            [
+                np.sin(np.radians(theta)) * np.cos(az[k]),
+                np.sin(np.radians(theta)) * np.sin(az[k]),
+                np.cos(np.radians(theta)),
+            ]
+        )
+        L = rng.uniform(2.3, 3.6) * size
+        up = rng.uniform(0.1, 0.35)
+        droop = rng.uniform(0.0, 0.25)
+        first = _exit_step(r_in[j], _axis_dir(trunk, min(j, len(tpts) - 2)), dd)
+        pts, s = grow(
+            rng, tpts[j], dd, L, MAJOR_STEP, first, 0.35, lambda f, up=up, dr=droop: up * (1 - f) - dr * f, -5, 80
+        )
+        sc.append({"node": j, "r": scaffold_r[k], "pts": pts, "s": s, "az": az[k]})
+    # planted defects, each on its own scaffold where possible
+    plans: list[list[dict]] = [[] for _ in range(n)]
+    for i, kind in enumerate(defects):
+        k = int(rng.permutation(n)[0]) if i >= n else i
+        p = _plant(cd, kind, k, sc)
+        if p is not None:
+            plans[k].append(p)
+    for k in range(n):
+        c = sc[k]
+        fake = Axis(id=-1, parent=-1, parent_node=0, kind="tmp", order=1, leading=0, major=True, pts=c["pts"])
+        nat = cd.laterals(fake, c["s"], 1)
+        taken = {p["node"] for p in plans[k]}
+        nat = [p for p in nat if all(abs(p["node"] - t) > 3 for t in taken)]
+        taper = np.log(max(c["r"] / 0.014, 1.01)) / c["s"][-1] * 0.5
+        cd.major(
+            trunk, c["node"], "scaffold", 1, k + 1, c["r"], c["pts"], c["s"], taper, plans[k] + nat, shoot_density=7.0
+        )
+    # a few epicormic shoots on the trunk itself
+    for _ in range(int(rng.integers(0, 4))):
+        j = int(rng.integers(2, max(3, jn[0] - 2)))
+        dd = direction(d0, rng.uniform(30, 70), rng.uniform(0, 2 * np.pi))
+        cd.minor(trunk, j, rng.uniform(0.003, 0.006), "shoot", dd, rng.uniform(0.1, 0.4))
+    # leading ids in order of junction height (scaffolds were added in that order)
+    return Architecture(
+        axes=cd.b.axes,
+        pipe_exponent=a,
+        clear_stem=float(tpts[jn[0], 2]),
+        trunk_top=float(tpts[top, 2]),
+        ellipticity=float(rng.uniform(0.02, 0.08)),
+        ellipse_phase=float(rng.uniform(0, np.pi)),
+        bark=np.column_stack(
+            [rng.integers(8, 30, 6), rng.uniform(0, 2 * np.pi, 6), rng.uniform(2, 12, 6), rng.uniform(0.0008, 0.002, 6)]
+        ),
+    )
+
+
+def _plant(cd: CrownDesigner, kind: str, k: int, sc: list[dict]) -> dict | None:
+    rng = cd.rng
+    c = sc[k]
+    pts, s = c["pts"], c["s"]
+    L = s[-1]
+
+    def node_at(lo, hi):
+        return int(np.clip(np.searchsorted(s, rng.uniform(lo, hi) * L), 2, len(s) - 4))
+
+    base = {"defect": kind, "order": 2}
+    if kind == "water_sprout":
+        j = node_at(0.3, 0.65)
+        d0 = direction(UP, rng.uniform(0, 10), rng.uniform(0, 2 * np.pi))
+        length = rng.uniform(0.8, 1.4)
+        grow_fn = _grower(cd, pts[j], d0, length, 0.2, lambda f: 1.0, 60, 90)
+        return base | {
+            "node": j,
+            "radius": rng.uniform(0.0115, 0.015),
+            "dir": d0,
+            "length": length,
+            "kind": kind,
+            "grow": grow_fn,
+        }
+    if kind == "competing":
+        j = node_at(0.22, 0.4)
+        d = _unit(pts[j + 1] - pts[j])
+        dd = None
+        for _ in range(16):
+            cand = direction(d, rng.uniform(15, 28), rng.uniform(0, 2 * np.pi))
+            if _elevation(cand) >= _elevation(d) - 5:
+                dd = cand
+                break
+        dd = dd if dd is not None else direction(d, 20, 0)
+        length = (L - s[j]) * rng.uniform(0.7, 0.9)
+        grow_fn = _grower(cd, pts[j], dd, length, 0.35, lambda f: 0.15, -5, 80)
+        return base | {
+            "node": j,
+            "ratio": rng.uniform(0.72, 0.85),
+            "dir": dd,
+            "length": length,
+            "kind": kind,
+            "grow": grow_fn,
+        }
+    if kind == "inward":
+        j = node_at(0.45, 0.75)
+        rad = np.hypot(*pts[j][:2])
+        if rad < 0.7:
+            return None
+        el = np.radians(rng.uniform(5, 25))
+        dd = np.cos(el) * -_radial(pts[j]) + np.sin(el) * UP
+        length = min(rng.uniform(0.6, 1.0), 0.55 * rad)
+        grow_fn = _grower(cd, pts[j], dd, length, 0.12, lambda f: 0.0, -10, 40)
+        return base | {
+            "node": j,
+            "radius": rng.uniform(0.011, 0.014),
+            "dir": dd,
+            "length": length,
+            "kind": kind,
+            "grow": grow_fn,
+        }
+    if kind == "hanger":
+        j = node_at(0.4, 0.75)
+        h = _radial(pts[j])
+        ang = rng.choice([-1, 1]) * rng.uniform(0.3, 1.2)
+        h = np.array([h[0] * np.cos(ang) - h[1] * np.sin(ang), h[0] * np.sin(ang) + h[1] * np.cos(ang), 0])
+        el = np.radians(rng.uniform(-55, -30))
+        dd = np.cos(el) * h + np.sin(el) * UP
+        length = rng.uniform(0.5, 0.9)
+        grow_fn = _grower(cd, pts[j], dd, length, 0.15, lambda f: -0.2, -75, -15)
+        return base | {
+            "node": j,
+            "radius": rng.uniform(0.011, 0.014),
+            "dir": dd,
+            "length": length,
+            "kind": kind,
+            "grow": grow_fn,
+        }
+    if kind == "crossing":
+        n = len(sc)
+        order = sorted(range(n), key=lambda i: sc[i]["az"])
+        pos = order.index(k)
+        oi = order[(pos + rng.choice([-1, 1])) % n]
+        other = sc[oi]
+        j = node_at(0.35, 0.6)
+        P = pts[j]
+        qi = int(np.argmin(np.linalg.norm(other["pts"] - P, axis=1) + 10 * (other["s"] < 0.4)))
+        qi = min(qi + int(rng.integers(2, 8)), len(other["pts"]) - 2)
+        Q = other["pts"][qi]
+        if np.linalg.norm(Q - P) > 1.8 or np.linalg.norm(Q - P) < 0.3:
+            return None
+        dB = _unit(other["pts"][qi + 1] - Q)
+        nrm = np.cross(Q - P, dB)
+        if np.linalg.norm(nrm) < 1e-6:
+            return None
+        rad = rng.uniform(0.011, 0.014)
+        Qp = Q + _unit(nrm) * rng.choice([-1, 1]) * (other["r"] + rad + rng.uniform(0.0, 0.01))
+        dd = _unit(Qp - P)
+        length = float(np.linalg.norm(Qp - P) + rng.uniform(0.2, 0.4))
+        grow_fn = _grower(cd, P, dd, length, 0.0, lambda f: 0.0, -90, 90)
+        return base | {
+            "node": j,
+            "radius": rad,
+            "dir": dd,
+            "length": length,
+            "kind": kind,
+            "grow": grow_fn,
+            "crosses_leading": oi + 1,
+        }
+    raise ValueError(kind)
+
+
+def _grower(cd, start, d0, length, curvature, tropism, lo, hi):
+    def g(first):
+        return grow(cd.rng, start, d0, length, MAJOR_STEP, first, curvature, tropism, lo, hi)
+
+    return g

@@ -1,0 +1,188 @@
+"""Everything around the wood: meadow ground, occlusion holes, sky fringe, outliers, colours, placement.
+
+All functions work in the levelled local frame except :func:`scene_matrix`, which places the scene
+(rotation about z, then a tilt about a horizontal axis, then the offset).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# finer truth than the labels: what each point really is
+POINT_KINDS = ("soil", "grass", "trunk", "major_branch", "minor_branch", "fringe", "outlier", "noise_clump")
+SOIL, GRASS, TRUNK_BARK, MAJOR_BARK, MINOR_BARK, FRINGE, OUTLIER, CLUMP = range(len(POINT_KINDS))
+
+
+def fourier_field(rng: np.random.Generator, dim: int, n_waves: int, wavelengths: tuple[float, float]):
+    """A smooth random field (sum of random plane waves), unit variance; returns f(x) for (n, dim) x."""
+    k = rng.normal(size=(n_waves, dim))
+    k /= np.linalg.norm(k, axis=1, keepdims=True)
+    k *= (2 * np.pi / rng.uniform(*wavelengths, n_waves))[:, None]
+    ph = rng.uniform(0, 2 * np.pi, n_waves)
+    amp = np.sqrt(2.0 / n_waves)
+
+    def f(x: np.ndarray) -> np.ndarray:
+        out = np.zeros(len(x), dtype=np.float32)
+        for i in range(n_waves):
+            out += np.cos(x @ k[i] + ph[i]).astype(np.float32)
+        return out * amp
+
+    return f
+
+
+def hole_mask(rng, xyz, nrm, seg_axis, n_axes, hole_rate, trunk_top):
+    """True for points kept. Holes are contiguous: the lowest ``hole_rate`` share of a smooth field,
+    biased toward what a camera ring at 1.5-1.9 m sees badly (upper sides of high branches, the inner
+    crown) and toward one side of a few branches (one-sided coverage)."""
+    if hole_rate <= 0:
+        return np.ones(len(xyz), dtype=bool)
+    field = fourier_field(rng, 3, 14, (0.12, 0.6))
+    score = field(xyz)
+    z = xyz[:, 2]
+    high = np.clip((z - 2.0) / 3.0, 0, 1).astype(np.float32)
+    score -= 0.9 * high * np.maximum(nrm[:, 2], 0)
+    rho = np.hypot(xyz[:, 0], xyz[:, 1])
+    score -= (0.6 * np.exp(-((rho / 0.7) ** 2)) * (z > trunk_top + 0.2)).astype(np.float32)
+    one_sided = rng.random(n_axes) < 0.2
+    side = rng.normal(size=(n_axes, 3))
+    side[:, 2] *= 0.3
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    sel = one_sided[seg_axis]
+    if sel.any():
+        facing = np.einsum("ij,ij->i", nrm[sel], side[seg_axis[sel]].astype(np.float32))
+        score[sel] -= 1.5 * np.maximum(-facing, 0)
+    thr = np.quantile(score, hole_rate)
+    return score > thr
+
+
+def ground_points(rng, n, radius_inner, radius_outer, trunk_base_r):
+    """Meadow: a disc with grass roughness (density falls off beyond the crown) and grass tufts."""
+    n_tuft = int(round(0.12 * n))
+    n_soil = n - n_tuft
+    undul = fourier_field(rng, 2, 8, (0.6, 4.0))
+    xy = np.empty((0, 2))
+    while len(xy) < n_soil:
+        m = int((n_soil - len(xy)) * 1.6) + 100
+        r = radius_outer * np.sqrt(rng.random(m))
+        w = np.clip((radius_outer - r) / max(radius_outer - radius_inner, 1e-6), 0, 1)
+        ok = (rng.random(m) < w) & (r > trunk_base_r)
+        a = rng.uniform(0, 2 * np.pi, m)
+        xy = np.vstack([xy, np.column_stack([r * np.cos(a), r * np.sin(a)])[ok]])
+    xy = xy[:n_soil]
+    z = 0.012 * undul(xy) + np.abs(rng.normal(0, 0.012, n_soil))
+    soil = np.column_stack([xy, z])
+    # tufts: clumps of near-vertical blades up to 8-30 cm
+    n_t = max(1, n_tuft // 400)
+    centres_r = radius_inner * 1.1 * np.sqrt(rng.random(n_t))
+    ca = rng.uniform(0, 2 * np.pi, n_t)
+    centres = np.column_stack([centres_r * np.cos(ca), centres_r * np.sin(ca)])
+    centres = centres[np.hypot(*centres.T) > trunk_base_r + 0.1] if n_t > 1 else centres
+    if len(centres) == 0:
+        centres = np.array([[radius_inner, 0.0]])
+    which = rng.integers(0, len(centres), n_tuft)
+    h = rng.uniform(0.08, 0.3, len(centres))[which]
+    frac = rng.random(n_tuft) ** 0.7
+    lean = rng.normal(0, 0.25, (n_tuft, 2))
+    txy = centres[which] + rng.normal(0, 0.05, (n_tuft, 2)) + lean * (frac * h)[:, None]
+    tz = 0.012 * undul(txy) + frac * h
+    tuft = np.column_stack([txy, tz])
+    xyz = np.vstack([soil, tuft])
+    kind = np.concatenate([np.full(n_soil, SOIL, np.int8), np.full(n_tuft, GRASS, np.int8)])
+    return xyz, kind
+
+
+def fringe_points(rng, n, xyz, nrm, radius):
+    """Sky-coloured fringe: photogrammetric halo a few mm to a few cm off thin branches."""
+    thin = np.flatnonzero(radius < 0.03)
+    if n == 0 or len(thin) == 0:
+        return np.empty((0, 3)), np.empty((0, 3), np.float32)
+    w = 1.0 / np.maximum(radius[thin], 0.002)
+    src = thin[rng.choice(len(thin), n, p=w / w.sum())]
+    off = 0.003 + np.abs(rng.normal(0, 0.01, n))
+    pts = xyz[src] + nrm[src] * off[:, None] + rng.normal(0, 0.003, (n, 3))
+    return pts, src
+
+
+def outlier_points(rng, n, lo, hi):
+    """Far outliers: half scattered over the scene's box, half in small floating clumps."""
+    n_scatter = n - n // 2
+    pad = np.array([1.0, 1.0, 0.5])
+    scatter = rng.uniform(lo - pad, hi + pad, (n_scatter, 3))
+    scatter[:, 2] = np.maximum(scatter[:, 2], 0.3)
+    n_clump = n - n_scatter
+    k = max(1, n_clump // 60)
+    centres = rng.uniform(lo, hi, (k, 3))
+    centres[:, 2] = np.maximum(centres[:, 2], 1.0)
+    clumps = centres[rng.integers(0, k, n_clump)] + rng.normal(0, 0.025, (n_clump, 3))
+    xyz = np.vstack([scatter, clumps])
+    kind = np.concatenate([np.full(n_scatter, OUTLIER, np.int8), np.full(n_clump, CLUMP, np.int8)])
+    return xyz, kind
+
+
+def colours(rng, xyz, nrm, kind, fringe_src_rgb=None):
+    """RGB uint8 by point kind: bark browns/greys with lichen patches and sun shading, reddish young
+    shoots, grass greens with dry patches, sky blue/white fringe blended with the bark behind it."""
+    n = len(xyz)
+    rgb = np.zeros((n, 3), dtype=np.float32)
+    patch = fourier_field(rng, 3, 6, (0.2, 1.0))(xyz)
+    bark_base = np.array([102, 92, 80], np.float32) * rng.uniform(0.85, 1.15)
+    shade = np.ones(n, np.float32)
+    if nrm is not None:
+        shade = 0.8 + 0.3 * np.clip(nrm[:, 2], -1, 1)
+    for code, base, var in (
+        (TRUNK_BARK, bark_base, 18),
+        (MAJOR_BARK, bark_base * np.array([1.05, 1.0, 0.95], np.float32), 18),
+        (MINOR_BARK, np.array([125, 82, 62], np.float32), 20),
+    ):
+        m = kind == code
+        if m.any():
+            lichen = np.clip(patch[m], 0, None)[:, None] * np.array([10, 22, 8], np.float32)
+            rgb[m] = (base + lichen + rng.normal(0, var, (m.sum(), 1))) * shade[m, None] + rng.normal(
+                0, 6, (m.sum(), 3)
+            )
+    for code in (SOIL, GRASS):
+        m = kind == code
+        if m.any():
+            dry = np.clip(patch[m], 0, None)[:, None]
+            green = np.array([72, 118, 48], np.float32) if code == SOIL else np.array([88, 140, 55], np.float32)
+            rgb[m] = (
+                green * (1 - 0.4 * dry)
+                + np.array([150, 135, 85], np.float32) * 0.4 * dry
+                + rng.normal(0, 14, (m.sum(), 3))
+            )
+    for code in (FRINGE, OUTLIER, CLUMP):
+        m = kind == code
+        if m.any():
+            k = m.sum()
+            sky = np.where(
+                rng.random((k, 1)) < 0.35,
+                np.array([[238, 242, 246]], np.float32),
+                np.array([[150, 190, 235]], np.float32),
+            )
+            sky = sky + rng.normal(0, 12, (k, 3))
+            if code == FRINGE and fringe_src_rgb is not None:
+                a = rng.uniform(0.45, 1.0, (k, 1)).astype(np.float32)
+                sky = a * sky + (1 - a) * fringe_src_rgb.astype(np.float32)
+            rgb[m] = sky
+    return np.clip(rgb, 0, 255).astype(np.uint8)
+
+
+def scene_matrix(rotation_deg: float, tilt_deg: float, tilt_azimuth_deg: float, offset) -> np.ndarray:
+    """4x4 local -> input frame: rotate about z, tilt about a horizontal axis, then translate."""
+    c, s = np.cos(np.radians(rotation_deg)), np.sin(np.radians(rotation_deg))
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    ax = np.array([np.cos(np.radians(tilt_azimuth_deg)), np.sin(np.radians(tilt_azimuth_deg)), 0.0])
+    t = np.radians(tilt_deg)
+    K = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
+    Rt = np.eye(3) + np.sin(t) * K + (1 - np.cos(t)) * K @ K
+    M = np.eye(4)
+    M[:3, :3] = Rt @ Rz
+    M[:3, 3] = offset
+    return M
+
+
+def invert_rigid(M: np.ndarray) -> np.ndarray:
+    inv = np.eye(4)
+    inv[:3, :3] = M[:3, :3].T
+    inv[:3, 3] = -M[:3, :3].T @ M[:3, 3]
+    return inv

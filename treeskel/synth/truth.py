@@ -1,0 +1,295 @@
+"""Ground truth of a synthetic tree: skeleton, fork-only reference graph, pruning targets, files.
+
+Skeleton (``skeleton.json``)
+    Every node of every **major** axis (trunk and major branches, see
+    :mod:`treeskel.synth.architecture`), spaced 5 cm on the trunk and 4 cm on branches. A branch's
+    first node is its fork on the parent's axis (shared with the parent), its second where its axis
+    leaves the parent's bark. ``radius`` is the exact mean tube radius arriving at the node. The root
+    is the trunk base (on the ground). Minor shoots are not in the skeleton.
+
+Reference graph (``reference_graph.json``)
+    The skeleton reduced like the method paper's manual reference: the root, every fork (a node where
+    a major branch leaves its parent: on the trunk and on branches) and every major tip; every node
+    with exactly two connections is removed and its neighbours joined. Node ids are the skeleton's.
+    ``n_points`` of a reference node counts the points of the skeleton path it stands for.
+
+Pruning truth (``truth.json`` ``pruning``)
+    One entry per planted defect that ended up major: its kind, the skeleton node ids of the removed
+    branch (the whole subtree beyond the fork), the fork node on the parent, the cut position 3 cm out
+    from the parent's bark along the branch axis (the branch collar), the diameter there, the removed
+    wood volume (including the minor shoots on it) and the measured value of the defect.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from treeskel.errors import ReferenceFormatError
+from treeskel.schema import Edge, LeadingBranch, Node, TreeGraph
+
+COLLAR_OFFSET = 0.03
+
+
+def _apply(M: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ M[:3, :3].T + M[:3, 3]
+
+
+@dataclass
+class SkeletonIndex:
+    """Where each (axis, node index) of the architecture sits in the skeleton."""
+
+    ids: dict[tuple[int, int], int]
+    xyz_local: np.ndarray
+    radius: np.ndarray
+    parent: np.ndarray
+    kind: list[str]
+    leading: list[int | None]
+    extra: dict = field(default_factory=dict)
+
+
+def index_skeleton(arch) -> SkeletonIndex:
+    ids: dict[tuple[int, int], int] = {}
+    xyz, rad, par, kind, lead = [], [], [], [], []
+    for ax in arch.axes:
+        if not ax.major:
+            continue
+        for j in range(len(ax.pts)):
+            if j == 0 and ax.parent >= 0:
+                ids[(ax.id, 0)] = ids[(ax.parent, ax.parent_node)]
+                continue
+            nid = len(xyz)
+            ids[(ax.id, j)] = nid
+            xyz.append(ax.pts[j])
+            rad.append(ax.r_in[j])
+            par.append(-1 if (j == 0) else ids[(ax.id, j - 1)])
+            kind.append("trunk" if ax.kind == "trunk" else "branch")
+            lead.append(None if ax.kind == "trunk" else ax.leading)
+    return SkeletonIndex(ids, np.array(xyz), np.array(rad), np.array(par), kind, lead)
+
+
+def skeleton_graph(
+    sk: SkeletonIndex,
+    M: np.ndarray,
+    transform: np.ndarray,
+    n_points: np.ndarray,
+    leading_base: dict[int, int],
+    leading_points: dict[int, int],
+) -> TreeGraph:
+    xyz = _apply(M, sk.xyz_local)
+    nodes = [
+        Node(
+            id=i,
+            xyz=tuple(map(float, xyz[i])),
+            kind=sk.kind[i],
+            leading_branch=sk.leading[i],
+            radius=float(sk.radius[i]),
+            n_points=int(n_points[i]),
+        )
+        for i in range(len(xyz))
+    ]
+    edges = [
+        Edge(source=int(p), target=i, length=float(np.linalg.norm(xyz[i] - xyz[p])))
+        for i, p in enumerate(sk.parent)
+        if p >= 0
+    ]
+    lbs = [
+        LeadingBranch(id=k, base_node=leading_base[k], n_points=int(leading_points.get(k, 0)))
+        for k in sorted(leading_base)
+    ]
+    return TreeGraph(transform=transform.tolist(), root=0, nodes=nodes, edges=edges, leading_branches=lbs)
+
+
+def reference_graph(skeleton: TreeGraph) -> TreeGraph:
+    """Reduce a skeleton to root, forks and tips (nodes with two connections removed).
+
+    Examples
+    --------
+    >>> from treeskel.schema import Node, Edge, TreeGraph
+    >>> g = TreeGraph(root=0, nodes=[Node(id=i, xyz=(0, 0, i), kind="trunk") for i in range(3)],
+    ...               edges=[Edge(source=0, target=1, length=1), Edge(source=1, target=2, length=1)])
+    >>> [n.id for n in reference_graph(g).nodes]
+    [0, 2]
+    """
+    parent = {e.target: e.source for e in skeleton.edges}
+    children: dict[int, list[int]] = {}
+    for e in skeleton.edges:
+        children.setdefault(e.source, []).append(e.target)
+    nodes = skeleton.node_index()
+
+    def degree(i):
+        return len(children.get(i, [])) + (0 if i == skeleton.root else 1)
+
+    keep = {i for i in nodes if i == skeleton.root or degree(i) != 2}
+    kept_parent: dict[int, int] = {}
+    pts = {i: nodes[i].n_points for i in keep}
+    for i in nodes:
+        if i == skeleton.root:
+            continue
+        if i in keep:
+            p = parent[i]
+            while p not in keep:
+                p = parent[p]
+            kept_parent[i] = p
+        else:
+            # a collapsed node has one child: its points go to the kept node below it
+            c = i
+            while c not in keep:
+                c = children[c][0]
+            pts[c] += nodes[i].n_points
+    ref_nodes = [nodes[i].model_copy(update={"n_points": pts[i]}) for i in sorted(keep)]
+    edges = [
+        Edge(source=p, target=i, length=float(np.linalg.norm(np.subtract(nodes[i].xyz, nodes[p].xyz))))
+        for i, p in sorted(kept_parent.items())
+    ]
+    return TreeGraph(
+        transform=skeleton.transform,
+        root=skeleton.root,
+        nodes=ref_nodes,
+        edges=edges,
+        leading_branches=skeleton.leading_branches,
+    )
+
+
+def trunk_diameter(trunk, height: float) -> float:
+    """Diameter (twice the mean radius) of the trunk tube where its axis crosses ``height`` (local z)."""
+    z = trunk.pts[:, 2]
+    j = int(np.clip(np.searchsorted(z, height) - 1, 0, len(z) - 2))
+    f = (height - z[j]) / max(z[j + 1] - z[j], 1e-9)
+    return float(2 * (trunk.r_out[j] + (trunk.r_in[j + 1] - trunk.r_out[j]) * f))
+
+
+def _at_arclength(ax, s_target: float):
+    s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(ax.pts, axis=0), axis=1))])
+    j = int(np.clip(np.searchsorted(s, s_target) - 1, 0, len(s) - 2))
+    f = np.clip((s_target - s[j]) / max(s[j + 1] - s[j], 1e-9), 0, 1)
+    p = ax.pts[j] + f * (ax.pts[j + 1] - ax.pts[j])
+    r = ax.r_out[j] + f * (ax.r_in[j + 1] - ax.r_out[j])
+    return p, float(r), j
+
+
+def _volume(ax, from_s: float = 0.0) -> float:
+    s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(ax.pts, axis=0), axis=1))])
+    L = np.diff(s)
+    r0, r1 = ax.r_out[:-1], ax.r_in[1:]
+    keep = s[1:] > from_s
+    frac = np.clip((s[1:] - from_s) / np.maximum(L, 1e-12), 0, 1)
+    return float(np.sum((np.pi * L * (r0**2 + r0 * r1 + r1**2) / 3 * frac)[keep]))
+
+
+def pruning_truth(arch, sk: SkeletonIndex, M: np.ndarray) -> list[dict]:
+    out = []
+    for ax in arch.axes:
+        if not ax.defect or not ax.major or len(ax.pts) < 3:
+            continue
+        par = arch.axes[ax.parent]
+        s_exit = float(np.linalg.norm(ax.pts[1] - ax.pts[0]))
+        cut, r_cut, _ = _at_arclength(ax, s_exit + COLLAR_OFFSET)
+        sub = _subtree(arch, ax.id)
+        node_ids = sorted(
+            {sk.ids[(a, j)] for a in sub if arch.axes[a].major for j in range(len(arch.axes[a].pts))}
+            - {sk.ids[(ax.id, 0)]}
+        )
+        vol = _volume(ax, s_exit + COLLAR_OFFSET) + sum(_volume(arch.axes[a]) for a in sub if a != ax.id)
+        chord = ax.pts[-1] - ax.pts[1]
+        elev = float(np.degrees(np.arcsin(chord[2] / np.linalg.norm(chord))))
+        r_par = float(par.r_in[ax.parent_node])
+        out.append(
+            {
+                "kind": ax.defect,
+                "planted": True,
+                "leading_branch": ax.leading,
+                "node_ids": node_ids,
+                "parent_node": sk.ids[(ax.id, 0)],
+                "cut_xyz": [float(x) for x in _apply(M, cut[None])[0]],
+                "cut_diameter": 2 * r_cut,
+                "parent_diameter": 2 * r_par,
+                "diameter_ratio": float(ax.r_in[0] / r_par),
+                "elevation_deg": elev,
+                "length": ax.length,
+                "removed_volume": vol,
+                "measures": ax.info,
+            }
+        )
+    return out
+
+
+def _subtree(arch, aid: int) -> list[int]:
+    out, stack = [], [aid]
+    while stack:
+        a = stack.pop()
+        out.append(a)
+        stack.extend(arch.axes[a].children)
+    return out
+
+
+# --- files ------------------------------------------------------------------------------------
+def save_truth(tree, directory, *, compress: bool = False) -> Path:
+    """Write ``labels.npy`` (or ``labels.npz`` when ``compress``), ``point_node``/``point_kind``,
+    ``skeleton.json``, ``reference_graph.json`` and ``truth.json`` into ``directory``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from treeskel.synth import SynthParams, make_tree, load_truth
+    >>> t = make_tree(SynthParams(seed=1, n_points=20_000))
+    >>> d = save_truth(t, tempfile.mkdtemp())
+    >>> bool((load_truth(d).labels == t.labels).all())
+    True
+    """
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    if compress:
+        np.savez_compressed(
+            d / "labels.npz", labels=tree.labels, point_node=tree.point_node, point_kind=tree.point_kind
+        )
+    else:
+        np.save(d / "labels.npy", tree.labels)
+        np.save(d / "point_node.npy", tree.point_node)
+        np.save(d / "point_kind.npy", tree.point_kind)
+    (d / "skeleton.json").write_text(tree.skeleton.model_dump_json(indent=1))
+    (d / "reference_graph.json").write_text(tree.reference.model_dump_json(indent=1))
+    (d / "truth.json").write_text(json.dumps(tree.truth_dict(), indent=1))
+    return d
+
+
+@dataclass
+class LoadedTruth:
+    labels: np.ndarray
+    skeleton: TreeGraph | None
+    reference: TreeGraph
+    info: dict
+    point_node: np.ndarray | None = None
+    point_kind: np.ndarray | None = None
+
+    @property
+    def ground_transform(self) -> np.ndarray:
+        return np.asarray(self.info["ground_transform"])
+
+    @property
+    def pruning_truth(self) -> list[dict]:
+        return self.info.get("pruning", [])
+
+
+def load_truth(directory) -> LoadedTruth:
+    """Read what :func:`save_truth` wrote (``labels.npy`` or ``labels.npz``; skeleton optional)."""
+    d = Path(directory)
+    try:
+        if (d / "labels.npz").exists():
+            z = np.load(d / "labels.npz")
+            labels, pn, pk = z["labels"], z.get("point_node"), z.get("point_kind")
+        else:
+            labels = np.load(d / "labels.npy")
+            pn = np.load(d / "point_node.npy") if (d / "point_node.npy").exists() else None
+            pk = np.load(d / "point_kind.npy") if (d / "point_kind.npy").exists() else None
+        ref = TreeGraph.model_validate_json((d / "reference_graph.json").read_text())
+        sk = (
+            TreeGraph.model_validate_json((d / "skeleton.json").read_text()) if (d / "skeleton.json").exists() else None
+        )
+        info = json.loads((d / "truth.json").read_text()) if (d / "truth.json").exists() else {}
+    except (OSError, ValueError, KeyError) as err:
+        raise ReferenceFormatError(f"cannot read synthetic truth from {d}: {err}") from err
+    return LoadedTruth(labels=labels, skeleton=sk, reference=ref, info=info, point_node=pn, point_kind=pk)
