@@ -75,3 +75,20 @@ def test_bad_label_files(tmp_path):
                           ("nolabel.ply", "no per-point 'label' field"), ("absent.npy", "not found")]:
         with pytest.raises(ReferenceFormatError, match=message):
             load_labels(tmp_path / name)
+
+
+def test_the_documented_examples_load_and_agree(tmp_path):
+    import re
+    from pathlib import Path
+
+    doc = Path(__file__).resolve().parents[2] / "docs" / "reference-graph.md"
+    text = doc.read_text()
+    blocks = re.findall(r"^```(\w*)\n(.*?)^```", text, re.S | re.M)
+    json_block = next(body for lang, body in blocks if lang == "json")
+    csv_block = next(body for lang, body in blocks if body.startswith("id,x,y,z,parent"))
+    (tmp_path / "ref.json").write_text(json_block)
+    (tmp_path / "ref.csv").write_text(csv_block)
+    a, b = load_graph(tmp_path / "ref.json"), load_graph(tmp_path / "ref.csv")
+    assert [(n.id, n.xyz, n.kind, n.leading_branch) for n in a.nodes] == [(n.id, n.xyz, n.kind, n.leading_branch) for n in b.nodes]
+    assert sorted((e.source, e.target) for e in a.edges) == sorted((e.source, e.target) for e in b.edges)
+    assert evaluate(a, b).graph.overall.nodes_true_pct == 100
