@@ -124,6 +124,7 @@ def test_empty_population_gives_none_not_nan():
     ("codes", "message"),
     [
         (np.array([0, 7]), "unknown label code 7"),
+        (np.array([2, 10]), "unknown label code 10"),
         (np.array([0, -1]), "label code -1"),
         (np.array([0.5, 2.0]), "non-integer"),
         (np.zeros((2, 2), int), "1-D"),
@@ -148,3 +149,18 @@ def test_big_arrays_are_handled_in_one_pass():
     s = assign_points(p, t)
     assert sum(map(sum, s.confusion)) == s.n_points
     assert 0 < s.rest_pct < 100
+
+
+def test_large_leading_ids_take_the_compact_table_path_with_the_same_result(monkeypatch):
+    import treeskel.evaluate.points as points
+
+    t = truth_labels(5000)
+    p = t.copy()
+    p[::5] = L.leading(90_000)  # a huge predicted id: a code-indexed table would be too big
+    tables = [points.joint_counts(p, t)]
+    monkeypatch.setattr(points, "_DIRECT_TABLE_MAX", 10**12)  # force the code-indexed table
+    tables.append(points.joint_counts(p, t))
+    assert all(np.array_equal(a, b) for a, b in zip(*tables, strict=True))
+    assert L.leading(90_000) in tables[0][1]
+    s = assign_points(p, t)
+    assert sum(map(sum, s.confusion)) == s.n_points and s.overall_accuracy < 100

@@ -26,6 +26,8 @@ from treeskel.evaluate.report import ClassAccuracy, PointScores, StageScore, pct
 
 #: Largest leading-branch id accepted in a label array (keeps the lookup tables small).
 MAX_LEADING_ID = 100_000
+# joint tables up to this many cells are indexed by code directly (any realistic tree)
+_DIRECT_TABLE_MAX = 1 << 20
 
 
 def check_labels(codes: np.ndarray, what: str = "labels") -> np.ndarray:
@@ -57,10 +59,12 @@ def check_labels(codes: np.ndarray, what: str = "labels") -> np.ndarray:
     # small integer types are kept (no 10M-element copy); the rest become int64 for bincount
     if a.dtype not in (np.int8, np.int16, np.int32, np.int64, np.uint8, np.uint16, np.uint32):
         a = a.astype(np.int64)
-    counts = np.bincount(a, minlength=L.LEADING_BASE)
-    bad = [int(c) for c in np.flatnonzero(counts[: L.LEADING_BASE]) if c > L.UNASSIGNED]
+    counts = np.bincount(a, minlength=L.LEADING_BASE + 1)
+    bad = [int(c) for c in np.flatnonzero(counts[: L.LEADING_BASE + 1]) if c > L.UNASSIGNED]
     if bad:
-        raise ReferenceFormatError(f"{what} has unknown label code {bad[0]} (codes: 0-4 and 10+k, see treeskel.labels)")
+        raise ReferenceFormatError(
+            f"{what} has unknown label code {bad[0]} (codes: 0-4 and 10+k with k >= 1, see treeskel.labels)"
+        )
     return a
 
 
@@ -87,6 +91,14 @@ def joint_counts(labels: np.ndarray, truth_labels: np.ndarray) -> tuple[np.ndarr
     [[1, 0], [1, 1]]
     """
     p, t = _pair(labels, truth_labels)
+    nt, npc = int(t.max(initial=0)) + 1, int(p.max(initial=0)) + 1
+    if nt * npc <= _DIRECT_TABLE_MAX:
+        # codes are small: index the table by the codes themselves, one fused pass
+        flat = t.astype(np.int64) * npc
+        flat += p
+        full = np.bincount(flat, minlength=nt * npc).reshape(nt, npc)
+        tc, pc = np.flatnonzero(full.sum(axis=1)), np.flatnonzero(full.sum(axis=0))
+        return tc, pc, full[np.ix_(tc, pc)]
     tc = np.flatnonzero(np.bincount(t, minlength=1)) if t.size else np.zeros(0, np.int64)
     pc = np.flatnonzero(np.bincount(p, minlength=1)) if p.size else np.zeros(0, np.int64)
     t_lut = np.zeros(int(tc.max(initial=0)) + 1, np.int64)
