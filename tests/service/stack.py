@@ -46,7 +46,7 @@ def wait_for(predicate, timeout: float, what: str, interval: float = 0.2):
 class Stack:
     """Settings, environment and processes of one test session."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, **overrides: str) -> None:
         prefix = f"tstest-{uuid.uuid4().hex[:10]}"
         self.env_settings = {
             "TREESKEL_REDIS_URL": REDIS_URL, "TREESKEL_KEY_PREFIX": prefix, "TREESKEL_QUEUE": prefix,
@@ -56,6 +56,7 @@ class Stack:
             "TREESKEL_LEASE_SECONDS": "5", "TREESKEL_MAX_ATTEMPTS": "2", "TREESKEL_WORKER_HEARTBEAT_SECONDS": "2",
             "TREESKEL_CORS_ORIGINS": '["https://front.example"]',
         }
+        self.env_settings.update({f"TREESKEL_{k.upper()}": str(v) for k, v in overrides.items()})
         self.settings = Settings(**{k.removeprefix("TREESKEL_").lower(): v for k, v in self.env_settings.items()
                                     if k != "TREESKEL_CORS_ORIGINS"}, cors_origins=["https://front.example"])
         self.root = root
@@ -81,8 +82,9 @@ class Stack:
         except httpx.HTTPError:
             return False
 
-    def start_worker(self, concurrency: int = 2, name: str | None = None) -> Worker:
-        worker = Worker(self, concurrency, name or f"w{len(self.workers)}-{uuid.uuid4().hex[:6]}")
+    def start_worker(self, concurrency: int = 2, name: str | None = None, **env: str) -> Worker:
+        worker = Worker(self, concurrency, name or f"w{len(self.workers)}-{uuid.uuid4().hex[:6]}",
+                        {f"TREESKEL_{k.upper()}": str(v) for k, v in env.items()})
         self.workers.append(worker)
         return worker
 
@@ -124,13 +126,13 @@ class Stack:
 class Worker:
     """One ``celery -A worker.app worker`` process (prefork)."""
 
-    def __init__(self, stack: Stack, concurrency: int, name: str) -> None:
+    def __init__(self, stack: Stack, concurrency: int, name: str, env: dict[str, str]) -> None:
         self.stack, self.name = stack, name
         self.log = stack.root / f"worker-{name}.log"
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "celery", "-A", "worker.app", "worker", "--pool=prefork", f"--concurrency={concurrency}",
              "--without-mingle", "--without-gossip", "--loglevel=INFO", "-n", f"{name}@%h"],
-            cwd=REPO, env=stack.env, stdout=open(self.log, "ab"), stderr=subprocess.STDOUT, start_new_session=True)
+            cwd=REPO, env={**stack.env, **env}, stdout=open(self.log, "ab"), stderr=subprocess.STDOUT, start_new_session=True)
         self.hostname = f"{name}@{socket.gethostname()}"
         wait_for(lambda: stack.redis.exists(stack.settings.key("worker", self.hostname)), 60, f"worker {name} heartbeat")
 

@@ -1,0 +1,105 @@
+"""Jobs that survive: fork safety, a killed pool process, a vanished worker, a poison input, time limits."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import pytest
+
+from tests.service.stack import tree_ply, wait_for
+
+pytestmark = pytest.mark.slow
+
+
+def _job(client, shift: float, seed: int = 0) -> str:
+    r = client.post("/v1/jobs", content=tree_ply(seed=11, shift=shift), params={"filename": "t.ply", "params": f'{{"seed": {seed}}}'},
+                    headers={"Content-Type": "application/octet-stream"})
+    assert r.status_code == 202, r.text
+    return r.json()["id"]
+
+
+def _finished(client, job_id: str, timeout: float = 180) -> dict:
+    def done():
+        job = client.get(f"/v1/jobs/{job_id}").json()
+        return job if job["state"] in ("succeeded", "failed", "cancelled") else None
+    return wait_for(done, timeout, f"job {job_id}", interval=0.5)
+
+
+def _running_attempt(stack, job_id: str, n: int) -> dict:
+    """The n-th attempt (1-based) once it is inside the pipeline."""
+    def inside():
+        attempts = stack.attempts(job_id)
+        rec = stack.job(job_id)
+        if len(attempts) >= n and rec.get("state") == "running" and rec.get("stage") not in ("", "reading"):
+            return attempts[n - 1]
+        return None
+    return wait_for(inside, 120, f"attempt {n} of job {job_id} to run", interval=0.1)
+
+
+def test_two_sequential_jobs_in_one_pool_process_both_finish(stack, client):
+    # OpenMP (open3d, scikit-learn) is initialised in the pool process by the first job; the second
+    # job in the same process must not deadlock (it would if the pool had been forked after OpenMP started).
+    worker = stack.start_worker(concurrency=1)
+    try:
+        first = _finished(client, _job(client, 1.0))
+        second = _finished(client, _job(client, 2.0))
+        assert first["state"] == second["state"] == "succeeded"
+        pids = {stack.attempts(j["id"])[0]["pid"] for j in (first, second)}
+        assert len(pids) == 1
+    finally:
+        worker.stop()
+
+
+def test_pool_process_killed_mid_job_the_job_still_finishes_once(stack, client):
+    worker = stack.start_worker(concurrency=1)
+    try:
+        job_id = _job(client, 3.0)
+        attempt = _running_attempt(stack, job_id, 1)
+        os.kill(attempt["pid"], signal.SIGKILL)
+        job = _finished(client, job_id)
+        assert job["state"] == "succeeded" and job["deliveries"] == 2
+        outcomes = [a.get("outcome") for a in stack.attempts(job_id)]
+        assert outcomes == [None, "succeeded"]
+    finally:
+        worker.stop()
+
+
+def test_whole_worker_killed_mid_job_finishes_once_after_a_restart(stack, client):
+    worker = stack.start_worker(concurrency=1)
+    job_id = _job(client, 4.0)
+    _running_attempt(stack, job_id, 1)
+    worker.kill_all()
+    assert stack.job(job_id)["state"] == "running"
+    replacement = stack.start_worker(concurrency=1)
+    try:
+        # The message comes back after the visibility timeout; the job runs again and finishes once.
+        job = _finished(client, job_id, timeout=stack.settings.visibility_timeout + 120)
+        assert job["state"] == "succeeded" and job["deliveries"] == 2
+        assert [a.get("outcome") for a in stack.attempts(job_id)] == [None, "succeeded"]
+        assert stack.redis.llen(f"{stack.settings.key_prefix}:{stack.settings.queue}") == 0
+    finally:
+        replacement.stop()
+
+
+def test_an_input_that_keeps_killing_its_worker_fails_after_max_attempts(stack, client):
+    worker = stack.start_worker(concurrency=1)
+    try:
+        job_id = _job(client, 5.0)
+        for n in range(1, stack.settings.max_attempts + 1):  # each attempt dies, as if out of memory
+            os.kill(_running_attempt(stack, job_id, n)["pid"], signal.SIGKILL)
+        job = _finished(client, job_id)
+        assert job["state"] == "failed" and job["deliveries"] == stack.settings.max_attempts + 1
+        assert job["problem"]["type"].endswith("/worker-lost")
+        assert str(stack.settings.max_attempts) in job["problem"]["detail"]
+    finally:
+        worker.stop()
+
+
+def test_soft_time_limit_fails_the_job_with_a_problem(stack, client):
+    worker = stack.start_worker(concurrency=1, soft_time_limit=1, hard_time_limit=20, visibility_timeout=50)
+    try:
+        job = _finished(client, _job(client, 6.0))
+        assert job["state"] == "failed" and job["problem"]["type"].endswith("/time-limit"), job
+    finally:
+        worker.stop()
