@@ -117,9 +117,22 @@ def run_job(self, job_id: str) -> str:
     lease.start()
     try:
         return _attempt(jobs, rec, token)
+    except SoftTimeLimitExceeded:  # the limit struck outside the pipeline call (e.g. while importing it)
+        _fail(jobs, rec, problem("time-limit", "The job took too long",
+                                 f"stopped after the soft time limit of {settings.soft_time_limit} s"), "soft-time-limit")
+        return "failed"
+    except Exception as err:
+        log.exception("job %s failed outside the pipeline", job_id)
+        _fail(jobs, rec, problem("internal-error", "Internal error", f"{type(err).__name__}: {err}", 500), "error")
+        return "failed"
     finally:
         lease.stopped.set()
         jobs.release_lease(job_id, token)
+
+
+def _fail(jobs: Jobs, rec: dict[str, str], body: dict[str, Any], outcome: str) -> None:
+    if jobs.transition(rec, ("queued", "running"), "failed", finished_at=time.time(), problem=body):
+        jobs.end_attempt(rec["id"], outcome)
 
 
 def _attempt(jobs: Jobs, rec: dict[str, str], token: str) -> str:
@@ -165,15 +178,16 @@ def _attempt(jobs: Jobs, rec: dict[str, str], token: str) -> str:
 
 def _run_pipeline(jobs: Jobs, rec: dict[str, str], token: str, workdir: Path, storage) -> tuple[str, dict[str, Any]]:
     """Read the cloud, run the pipeline, store the files. Returns the final state and record fields."""
-    # Imported here, in the pool process after the fork, never in the prefork parent (OpenMP).
-    from treeskel import io
     from treeskel.errors import TreeskelError
-    from treeskel.params import PipelineParams
-    from treeskel.pipeline import run
-    from worker.results import save_result
 
     progress = _Progress(jobs, rec, token)
     try:
+        # Imported here, in the pool process after the fork, never in the prefork parent (OpenMP).
+        from treeskel import io
+        from treeskel.params import PipelineParams
+        from treeskel.pipeline import run
+        from worker.results import save_result
+
         params = PipelineParams.model_validate_json(rec["params"])
         with storage.local_copy(rec["cloud_key"]) as path:
             cloud = io.read(path, format=rec["cloud_format"], max_points=settings.max_points)

@@ -74,7 +74,7 @@ def test_labels_in_every_format(stack, done_job):
         assert labels.dtype == np.int32 and labels.tolist() == as_json["labels"]
         assert np.load(io.BytesIO(c.get(url, params={"format": "npy"}).content)).tolist() == as_json["labels"]
         import laspy
-        for fmt, accept in (("las", "application/vnd.las"), ("laz", "application/vnd.laszip")):
+        for accept in ("application/vnd.las", "application/vnd.laszip"):
             r = c.get(url, headers={"Accept": accept})
             assert r.status_code == 200 and r.headers["content-type"] == accept and r.headers["ETag"]
             las = laspy.read(io.BytesIO(r.content))
