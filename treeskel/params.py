@@ -70,9 +70,9 @@ class TrunkParams(BaseModel):
     inlier_distance: float = Field(0.05, gt=0, le=1, description="Points within this of the trunk cylinder are trunk, m (paper: 5 cm).")
     slice_factor: float = Field(0.5, gt=0, le=5, description="Slice height as a fraction of the cylinder diameter (paper: half).")
     connect_gap: float = Field(
-        0.05, gt=0, le=0.5,
+        0.1, gt=0, le=0.5,
         description="Connectivity check: trunk candidates closer than this are connected, m (the paper gives no value; "
-        "the inlier distance, so a hole in the bark smaller than the trunk shell does not cut the stem).",
+        "10 cm so that an occlusion hole across the bark does not cut the stem, measured on hole rates up to 0.5).",
     )
     crown_ring_width: float = Field(
         0.15, ge=0, le=2,
@@ -83,6 +83,12 @@ class TrunkParams(BaseModel):
         1.0, gt=0, le=100,
         description="The stem ends at the first slice where the points in that shell outnumber the trunk points by this "
         "factor (scaffolds leave there).",
+    )
+    core_radius: float = Field(0.4, gt=0, lt=1, description="Core of a slice, as a fraction of the trunk radius.")
+    core_fraction: float = Field(
+        0.05, gt=0, le=1,
+        description="The stem ends at the first slice with more than this fraction of its tube points in the core "
+        "(a stem slice is a hollow ring; where the last scaffolds split it, their bark crosses the centre).",
     )
 
 
