@@ -153,6 +153,42 @@ def _plane_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(axis, u)
 
 
+def _crown_base(t, uv, t0, height, n_slices, r, params: TrunkParams) -> int:
+    """Last trunk slice: the one below the first slice where the stem has ended.
+
+    The stem centre is tracked upwards by circle fits. A stem slice is a hollow ring; where the last
+    scaffolds split the stem, their bark crosses the centre, so points appear in the core
+    (``core_fraction`` of the slice's tube points within ``core_radius`` * r of the centre). Where
+    branches leave sideways, the points in the shell outside the tube outnumber the tube's
+    (``crown_ratio``). Either ends the stem.
+    """
+    outer = r + params.inlier_distance
+    centre = np.zeros(2)
+    slice_all = np.floor((t - t0) / height).astype(np.int64)
+    order = np.argsort(slice_all, kind="stable")
+    bounds = np.searchsorted(slice_all[order], np.arange(n_slices + 1))
+    seen: list[int] = []
+    for s in range(n_slices):
+        sel = order[bounds[s] : bounds[s + 1]]
+        dc = np.linalg.norm(uv[sel] - centre, axis=1)
+        tube = dc <= outer
+        n_tube = int(tube.sum())
+        if s == 0 or n_tube == 0:
+            continue  # the stem foot (root flare, ground clutter) never ends the trunk
+        # A hole in the bark thins a slice: compare with a typical slice, not only with this one.
+        typical = max(n_tube, float(np.median(seen))) if seen else n_tube
+        core = int((dc < params.core_radius * r).sum())
+        ring = int(((dc > outer) & (dc <= outer + params.crown_ring_width)).sum())
+        if core > params.core_fraction * typical or ring > params.crown_ratio * n_tube:
+            return s - 1
+        seen.append(n_tube)
+        fit = _circle_fit(uv[sel][tube & (dc > params.core_radius * r)])
+        well_covered = n_tube >= 0.5 * typical
+        if well_covered and fit is not None and np.linalg.norm(fit[0] - centre) < 0.3 * r and 0.5 * r < fit[1] < 1.5 * r:
+            centre = fit[0]
+    return n_slices - 1
+
+
 def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams = TrunkParams()) -> Trunk | None:
     """Trunk points and trunk nodes from the major-branch points and the trunk cylinder.
 
@@ -209,17 +245,11 @@ def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams
     slice_c = np.minimum(((t_c - t0) / height).astype(np.int64), n_slices - 1)
     n_in = np.bincount(slice_c, minlength=n_slices)
 
+    u, v = _plane_basis(cyl.axis)
+    uv = np.column_stack([(xyz[idx] - cyl.point) @ u, (xyz[idx] - cyl.point) @ v])
     last = n_slices - 1
     if params.crown_ring_width > 0:
-        outer = r + params.inlier_distance
-        ring = (d > outer) & (d <= outer + params.crown_ring_width)
-        ring_slice = np.floor((t[ring] - t0) / height).astype(np.int64)
-        ok = (ring_slice >= 0) & (ring_slice < n_slices)
-        n_ring = np.bincount(ring_slice[ok], minlength=n_slices)
-        # Slice 0 is the stem foot, where ground clutter and root flare sit: never the crown base.
-        leaving = np.nonzero(n_ring[1:] > params.crown_ratio * np.maximum(n_in[1:], 1))[0]
-        if len(leaving):
-            last = int(leaving[0])  # slice leaving[0]+1 is the crown base; the trunk ends below it
+        last = _crown_base(t, uv, t0, height, n_slices, r, params)
     last = max(last, 0)
     # Empty slices at the top (the tube's last points may be a few stray ones) are not trunk.
     nonempty = np.nonzero(n_in[: last + 1] > 0)[0]
@@ -230,7 +260,6 @@ def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams
     slice_of_point = np.full(m, -1, np.int64)
     slice_of_point[cand[inside]] = slice_c[inside]
 
-    u, v = _plane_basis(cyl.axis)
     centres = np.empty((n_slices, 3))
     radii = np.full(n_slices, r)
     for s in range(n_slices):
