@@ -44,9 +44,9 @@ MAGIC = b"LASF"
 RECORD_BYTES = {0: 20, 1: 28, 2: 26, 3: 34, 4: 57, 5: 63, 6: 30, 7: 36, 8: 38, 9: 59, 10: 67}
 HEADER_BYTES = {0: 227, 1: 227, 2: 227, 3: 235, 4: 375}
 COLOUR_FORMATS = {2, 3, 5, 7, 8, 10}
-# LAZ rarely beats ~2 bytes per point; 100 points per compressed byte is far beyond any real file and
-# stops a tiny file from making us allocate for billions of points before decompression fails.
-MAX_LAZ_POINTS_PER_BYTE = 100
+# LAZ rarely beats ~1-2 bytes per point; 20 points per compressed byte is far beyond any real file and
+# stops a tiny file from making us (or lazrs) allocate for billions of points before decoding fails.
+MAX_LAZ_POINTS_PER_BYTE = 20
 VLR_HEADER, EVLR_HEADER = 54, 60
 BACKENDS = (laspy.LazBackend.LazrsParallel, laspy.LazBackend.Lazrs)
 
@@ -95,6 +95,7 @@ def _scan(path: str, name: str, size: int) -> tuple[dict[str, Any], bytes | None
             count = count64 or legacy_count
         # Walk the VLRs: each must fit between the header and the point data.
         vlrs = []
+        laszip = None
         pos = header_size
         f.seek(pos)
         while len(vlrs) < n_vlrs and pos + VLR_HEADER <= offset:
@@ -103,6 +104,8 @@ def _scan(path: str, name: str, size: int) -> tuple[dict[str, Any], bytes | None
             if pos + VLR_HEADER + length > offset:
                 break
             vlrs.append((_text(user), record_id, length))
+            if _text(user).lower() == "laszip encoded" and record_id == 22204:
+                laszip = f.read(length)
             pos += VLR_HEADER + length
             f.seek(pos)
         evlrs = []
@@ -137,11 +140,12 @@ def _scan(path: str, name: str, size: int) -> tuple[dict[str, Any], bytes | None
     if not all(np.isfinite(scales)) or 0.0 in scales or not all(np.isfinite(offsets)):
         raise CloudReadError(f"{name}: invalid scales {list(scales)} or offsets {list(offsets)}")
     if compressed:
-        if ("laszip encoded", 22204) not in {(u.lower(), r) for u, r, _ in vlrs}:
+        if laszip is None:
             raise CloudReadError(f"{name}: compressed LAZ without a laszip VLR")
         body = max(size - offset, 0)
         if count > body * MAX_LAZ_POINTS_PER_BYTE:
             raise CloudReadError(f"{name}: header claims {count:,} points in {body:,} compressed bytes")
+        facts["laszip"] = _check_laszip(path, name, laszip, offset, size, count, rec_len)
     else:
         end = offset + count * rec_len
         if end > size:
@@ -163,6 +167,53 @@ def _scan(path: str, name: str, size: int) -> tuple[dict[str, Any], bytes | None
             struct.pack_into("<I", fixed, 243, len(evlrs))
         patched = bytes(fixed)
     return facts, patched
+
+
+def _check_laszip(path: str, name: str, vlr: bytes, offset: int, size: int, count: int, rec_len: int) -> dict:
+    """Validate the laszip VLR and chunk table: lazrs aborts the whole process (it cannot be caught)
+    when a garbage chunk count makes it allocate gigabytes, so these counts are bounded here first."""
+    if len(vlr) < 34:
+        raise CloudReadError(f"{name}: laszip VLR too short ({len(vlr)} bytes)")
+    compressor, coder, vmaj, vmin, _rev, _opt, chunk_size = struct.unpack_from("<HHBBHII", vlr, 0)
+    (n_items,) = struct.unpack_from("<H", vlr, 32)
+    if compressor not in (1, 2, 3) or coder != 0:
+        raise CloudReadError(f"{name}: unsupported LAZ compressor {compressor} / coder {coder}")
+    if len(vlr) < 34 + 6 * n_items or n_items == 0:
+        raise CloudReadError(f"{name}: laszip VLR lists {n_items} items in {len(vlr)} bytes")
+    items = [struct.unpack_from("<HHH", vlr, 34 + 6 * i) for i in range(n_items)]
+    if sum(s for _, s, _ in items) != rec_len:
+        raise CloudReadError(f"{name}: laszip items ({sum(s for _, s, _ in items)} bytes) do not match the record length {rec_len}")
+    facts = {"compressor": compressor, "version": f"{vmaj}.{vmin}", "chunk_size": chunk_size}
+    if compressor == 1 or count == 0:
+        return facts
+    if chunk_size == 0:
+        raise CloudReadError(f"{name}: laszip chunk size 0")
+    # lazrs allocates a whole chunk up front.
+    if chunk_size != 0xFFFFFFFF and chunk_size > max(count, 1_000_000):
+        raise CloudReadError(f"{name}: laszip chunk size {chunk_size:,} exceeds the {count:,} points of the file")
+    with open(path, "rb") as f:
+        f.seek(offset)
+        raw = f.read(8)
+        if len(raw) < 8:
+            raise CloudReadError(f"{name}: truncated before the LAZ chunk table offset")
+        (table,) = struct.unpack("<q", raw)
+        if table == -1 and size >= 8:  # writer could not seek back: the offset is in the last 8 bytes
+            f.seek(size - 8)
+            (table,) = struct.unpack("<q", f.read(8))
+        if not offset + 8 <= table <= size - 8:
+            raise CloudReadError(f"{name}: LAZ chunk table offset {table} outside the file")
+        f.seek(table)
+        _version, n_chunks = struct.unpack("<II", f.read(8))
+    # Each chunk starts with one raw point record, so the chunk data bounds the chunk count.
+    data_bytes = table - offset - 8
+    variable = chunk_size == 0xFFFFFFFF
+    limit = data_bytes // max(rec_len, 1) if variable else min(-(-count // chunk_size) + 1, data_bytes // max(rec_len, 1))
+    if n_chunks > max(limit, 1):
+        raise CloudReadError(f"{name}: LAZ chunk table claims {n_chunks:,} chunks in {data_bytes:,} bytes of points")
+    if not variable and count > n_chunks * chunk_size:
+        raise CloudReadError(f"{name}: header claims {count:,} points but {n_chunks} chunks hold at most {n_chunks * chunk_size:,}")
+    facts["chunks"] = n_chunks
+    return facts
 
 
 class _PatchedFile(io.RawIOBase):
