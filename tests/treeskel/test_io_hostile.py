@@ -146,7 +146,7 @@ def test_corrupt_laz_is_a_read_error(tmp_path, where):
         except CloudReadError as err:
             assert "\n" not in str(err)
         return
-    _fails(path, "corrupt|truncated")
+    _fails(path, "corrupt|truncated|chunk table")
 
 
 def test_laz_claiming_absurd_point_count(tmp_path):
