@@ -208,9 +208,9 @@ def _sniff_las(path, size: int, filename: str | None) -> CloudInfo:
     if data_offset > size:
         raise _broken(f"LAS point data offset {data_offset} is beyond the end of the file ({size} bytes)")
     if compressed:
-        # LAZ cannot be checked exactly without decompressing; a real LAZ chunk never packs more
-        # than a few hundred points per byte, so a header claiming more is lying about its count.
-        if count and (size - data_offset) * 500 < count:
+        # LAZ cannot be checked exactly without decompressing; even identical points cost LASzip
+        # more than 1/100 byte each, so a header claiming more is lying about its count.
+        if count and (size - data_offset) * 100 < count:
             raise _broken(f"LAZ header declares {count} points but carries only {size - data_offset} bytes of point data")
         return CloudInfo("laz", count, ((minx, miny, minz), (maxx, maxy, maxz)))
     need = data_offset + count * record_len
