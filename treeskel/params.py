@@ -176,7 +176,7 @@ class GeometryParams(BaseModel):
     )
     radial_min_offset: float = Field(0.1, ge=0, le=5, description="Junctions closer to the trunk axis than this get no radial angle, m.")
     radial_max_elevation_deg: float = Field(75.0, ge=0, le=90, description="Steeper segments get no radial angle (their horizontal part is noise).")
-    trunk_half_slice: float = Field(0.05, gt=0, le=0.5, description="Half height of the trunk slice fitted at 0.5 m and 1.3 m, m.")
+    trunk_half_slice: float = Field(0.1, gt=0, le=0.5, description="Half height of the trunk slab fitted at 0.5 m and 1.3 m, m (taller slabs see past more holes; the taper over it averages out).")
     trunk_fit_tolerance: float = Field(0.003, gt=0, le=0.05, description="Inlier band of the trunk circle fits, m.")
 
 
@@ -189,25 +189,25 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # scaffolds are meant to be thick, cuts are kept small, old trees are rejuvenated over years.
     "meadow_high_stem": dict(
         min_diameter=0.01, max_cut_diameter=0.10, collar_offset=0.02, season_cap_share=0.25,
-        sprout_min_elevation_deg=70.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
+        sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, codominant_min_ratio=0.8, codominant_min_order=2,
-        inward_min_radial_angle_deg=135.0, inward_min_length=0.2, inward_min_order=2,
-        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0,
-        crotch_max_angle_deg=30.0, crotch_min_ratio=0.35, crotch_min_order=1,
-        crowded_min_spacing=0.15, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3,
-        hanger_max_elevation_deg=-30.0, hanger_min_length=0.2, hanger_min_order=2,
+        inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2,
+        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2,
+        crotch_max_angle_deg=30.0, crotch_min_ratio=0.5, crotch_min_order=1,
+        crowded_min_spacing=0.15, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3, crowded_min_order=2,
+        hanger_max_elevation_deg=-30.0, hanger_min_length=0.1, hanger_min_order=2,
     ),
     # A central-leader (spindle / slender-spindle) tree: one dominant leader, every branch on it
     # well under half its diameter, smaller cuts, a lighter season.
     "central_leader": dict(
         min_diameter=0.01, max_cut_diameter=0.06, collar_offset=0.02, season_cap_share=0.20,
-        sprout_min_elevation_deg=70.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
+        sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, codominant_min_ratio=0.75, codominant_min_order=1,
-        inward_min_radial_angle_deg=120.0, inward_min_length=0.2, inward_min_order=2,
-        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0,
-        crotch_max_angle_deg=35.0, crotch_min_ratio=0.35, crotch_min_order=1,
-        crowded_min_spacing=0.2, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3,
-        hanger_max_elevation_deg=-20.0, hanger_min_length=0.2, hanger_min_order=2,
+        inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2,
+        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2,
+        crotch_max_angle_deg=35.0, crotch_min_ratio=0.5, crotch_min_order=1,
+        crowded_min_spacing=0.2, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3, crowded_min_order=1,
+        hanger_max_elevation_deg=-20.0, hanger_min_length=0.1, hanger_min_order=2,
     ),
 }
 
@@ -248,7 +248,7 @@ class PruningParams(BaseModel):
     max_cut_diameter: float | None = _pf(0, 2, "No cut wider than this is proposed, m (large wounds on apple heal badly and decay: about 10 cm on old meadow trees, less on intensive ones).")
     collar_offset: float | None = _pf(0, 0.3, "Cut this far outside the parent's bark, m (Shigo: just outside the branch collar, 1-3 cm).")
     season_cap_share: float | None = _pf(0, 1, "Largest share of the crown's wood volume removed in one season (extension guidance: a quarter; a fifth on intensive trees).")
-    sprout_min_elevation_deg: float | None = _pf(-90, 90, "Water sprout: at least this steep over its first metre, deg (within 20 deg of vertical: sprouts shoot straight up).")
+    sprout_min_elevation_deg: float | None = _pf(-90, 90, "Water sprout: at least this steep over its first metre, deg (within 15 deg of vertical: sprouts shoot straight up; steep laterals are not sprouts).")
     sprout_min_rise_deg: float | None = _pf(0, 180, "Water sprout: at least this much steeper than its parent at the junction, deg (sprouts rise from the top of flattish scaffolds; on an upright parent a vertical shoot is just its continuation).")
     sprout_max_ratio: float | None = _pf(0, 2, "Water sprout: thinner than this share of the parent (thicker ones are competitors).")
     sprout_min_order: int | None = _pf(1, 20, "Water sprout: order at least this (2: on a scaffold, not on the stem).")
@@ -257,19 +257,21 @@ class PruningParams(BaseModel):
     codominant_min_ratio: float | None = _pf(0, 2, "Co-dominant fork: a side child at least this share of the continuing child's diameter (neither dominates).")
     codominant_min_order: int | None = _pf(1, 20, "Co-dominant fork: applied from this order.")
     inward_min_radial_angle_deg: float | None = _pf(90, 180, "Inward: radial angle at least this, deg (180 points straight at the trunk; 135 tolerates branches along the crown surface).")
-    inward_min_length: float | None = _pf(0, 10, "Inward: only branches at least this long, m (short fruit spurs are kept).")
+    inward_min_length: float | None = _pf(0, 10, "Inward: only branches at least this long, m (shorter major pieces are fork artefacts; fruit spurs are not in the skeleton).")
     inward_min_order: int | None = _pf(1, 20, "Inward: applied from this order (scaffolds start at the axis).")
     crossing_gap: float | None = _pf(0, 1, "Crossing: centre lines closer than the two radii plus this gap, m (touching within a season or two of growth and wind sway).")
     crossing_min_path: float | None = _pf(0, 20, "Crossing: only pairs at least this far apart along the tree, m (neighbours at a fork are not crossing).")
     crossing_path_ratio: float | None = _pf(1, 100, "Crossing: path distance over this multiple of the spatial distance (near in space, far along the tree).")
+    crossing_min_order: int | None = _pf(1, 20, "Crossing: the branch removed is at least of this order (2: two rubbing scaffolds are thinned, not removed).")
     crotch_max_angle_deg: float | None = _pf(0, 90, "Narrow crotch: junction angle under this, deg (included bark, weak unions below ~30-35 deg; Gilman).")
-    crotch_min_ratio: float | None = _pf(0, 2, "Narrow crotch: only branches at least this share of the parent (thin shoots at narrow angles are harmless).")
+    crotch_min_ratio: float | None = _pf(0, 2, "Narrow crotch: only branches at least this share of the parent (Gilman: under half the parent's diameter a branch forms a collar and is well attached whatever its angle).")
     crotch_min_order: int | None = _pf(1, 20, "Narrow crotch: applied from this order.")
     crowded_min_spacing: float | None = _pf(0, 5, "Crowded: side branches closer than this along the parent, m (scaffold and lateral spacing of 15-20 cm).")
     crowded_max_azimuth_diff_deg: float | None = _pf(0, 180, "Crowded: only neighbours growing to the same side, within this azimuth difference, deg.")
     crowded_min_ratio: float | None = _pf(0, 2, "Crowded: only branches at least this share of the parent.")
+    crowded_min_order: int | None = _pf(1, 20, "Crowded: applied from this order (meadow: 2, choosing scaffolds is formative pruning of a young tree; central leader: 1, whorls on the leader).")
     hanger_max_elevation_deg: float | None = _pf(-90, 90, "Hanger: pointing down steeper than this, deg (negative: below the horizontal).")
-    hanger_min_length: float | None = _pf(0, 10, "Hanger: only branches at least this long, m.")
+    hanger_min_length: float | None = _pf(0, 10, "Hanger: only branches at least this long, m (shorter major pieces are fork artefacts).")
     hanger_min_order: int | None = _pf(1, 20, "Hanger: applied from this order.")
 
     @model_validator(mode="before")
