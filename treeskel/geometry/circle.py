@@ -193,3 +193,55 @@ def plane_basis(axis: np.ndarray) -> np.ndarray:
     u /= np.linalg.norm(u)
     v = np.cross(a, u)
     return np.stack([u, v])
+
+
+def fit_ellipse(uv: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+    """Direct least-squares ellipse fit (Fitzgibbon; the numerically stable Halir-Flusser form).
+
+    Returns the centre (2,) and the two semi-axes (a >= b), or None when the conic is not an ellipse.
+    Trunks are slightly elliptical; a circle fit to an ellipse seen over part of its circumference
+    is biased by the part that is missing, the ellipse's ``a + b`` (twice its mean radius) is not.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 1.4 * np.pi, 300)
+    >>> c, a, b = fit_ellipse(np.c_[0.11 * np.cos(t) + 1, 0.09 * np.sin(t)])
+    >>> round(a, 3), round(b, 3), round(float(c[0]), 3)
+    (0.11, 0.09, 1.0)
+    """
+    uv = np.asarray(uv, dtype=float)
+    if len(uv) < 6:
+        return None
+    origin = uv.mean(axis=0)
+    scale = float(np.abs(uv - origin).max()) or 1.0
+    x, y = ((uv - origin) / scale).T
+    d1 = np.column_stack([x * x, x * y, y * y])
+    d2 = np.column_stack([x, y, np.ones_like(x)])
+    s1, s2, s3 = d1.T @ d1, d1.T @ d2, d2.T @ d2
+    try:
+        t = -np.linalg.solve(s3, s2.T)
+    except np.linalg.LinAlgError:
+        return None
+    m = s1 + s2 @ t
+    m = np.array([m[2] / 2, -m[1], m[0] / 2])
+    vals, vecs = np.linalg.eig(m)
+    vecs = np.real(vecs)
+    cond = 4 * vecs[0] * vecs[2] - vecs[1] ** 2
+    ok = np.flatnonzero(cond > 0)
+    if len(ok) == 0:
+        return None
+    a1 = vecs[:, ok[0]]
+    A, B, C = a1
+    D, E, F = t @ a1
+    den = B * B - 4 * A * C
+    if den >= 0:
+        return None
+    cx = (2 * C * D - B * E) / den
+    cy = (2 * A * E - B * D) / den
+    # value of the conic at the centre gives the scale of the axes
+    f0 = A * cx * cx + B * cx * cy + C * cy * cy + D * cx + E * cy + F
+    lam = np.linalg.eigvalsh(np.array([[A, B / 2], [B / 2, C]]))
+    if f0 == 0 or np.any(-f0 / lam <= 0):
+        return None
+    axes = np.sqrt(-f0 / lam) * scale
+    return np.array([cx, cy], dtype=float) * scale + origin, float(axes.max()), float(axes.min())

@@ -8,6 +8,10 @@ import numpy as np
 from treeskel.geometry.topology import RawSegment, Topology
 from treeskel.schema import Segment
 
+#: Children at least this share of the thickest child's diameter count as equally thick when
+#: choosing which one carries the parent's axis on (then the straightest does).
+CODOMINANT_SHARE = 0.8
+
 
 def angle_between(a: np.ndarray, b: np.ndarray) -> float:
     """Angle between two vectors, degrees (0 for a zero vector)."""
@@ -105,9 +109,11 @@ def measure_segments(
         else:
             init_dir[seg.id] = topo.pos[seg.chain[-1]] - topo.pos[seg.chain[0]]
             jangle[seg.id] = None
-    # Order: the child that carries the parent's axis on keeps its order, the others get one more.
-    # It is the thickest child within the continuation angle; a trunk node that the trunk itself
-    # continues through has no branch continuation.
+    # Order: the child that carries the parent's axis on keeps its order, the others get one more;
+    # everything growing from a trunk node is order 1 (a leading branch, the leader included).
+    # The carrier is chosen among the children within the continuation angle: of those nearly as
+    # thick as the thickest (a co-dominant pair is a matter of direction, not of a few millimetres),
+    # the straightest. A trunk node that the trunk itself continues through has no branch carrier.
     order = {0: 0}
     for seg in raw[1:]:
         j = seg.junction
@@ -117,12 +123,14 @@ def measure_segments(
         if j >= 0 and not trunk_goes_on:
             ok = [s for s in siblings if (jangle[s.id] or 0.0) <= continuation_max_angle]
             if ok:
-                best = max(ok, key=lambda s: (round(radius[s.chain[0]], 4), -(jangle[s.id] or 0.0), -s.id))
+                thickest = max(radius[s.chain[0]] for s in ok)
+                near = [s for s in ok if radius[s.chain[0]] >= CODOMINANT_SHARE * thickest]
+                best = min(near, key=lambda s: (round(jangle[s.id] or 0.0, 6), s.id))
         seg.continues_parent = best is seg
-        parent_order = order.get(seg.parent_segment, 0) if seg.parent_segment is not None else 0
-        if seg.parent_segment is None:
+        if seg.parent_segment is None or seg.parent_segment == 0 or (j >= 0 and topo.is_trunk[j]):
             seg.order = 1
         else:
+            parent_order = order.get(seg.parent_segment, 1)
             seg.order = parent_order if seg.continues_parent else parent_order + 1
         order[seg.id] = seg.order
     out: list[Segment] = []

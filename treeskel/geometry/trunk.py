@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from treeskel.geometry.circle import fit_circle, plane_basis
+from treeskel.geometry.circle import fit_circle, fit_ellipse, plane_basis
 from treeskel.geometry.topology import Topology
 from treeskel.schema import TrunkMeasures
 
@@ -54,6 +54,17 @@ def diameter_at(
                      max_points=max_points)
     if fit is None:
         return None, None
+    # Refine on the circle's consensus with an ellipse: trunks are a few per cent elliptical, and a
+    # circle fitted to an ellipse seen through a hole is pulled toward the side it sees.
+    rr = np.hypot(*(uv - fit.centre).T)
+    band = max(4 * tolerance, 0.1 * fit.radius)
+    inl = np.abs(rr - fit.radius) < band
+    ell = fit_ellipse(uv[inl])
+    if ell is not None:
+        c, a, b = ell
+        ok = b / a >= 0.6 and np.linalg.norm(c - fit.centre) < 0.3 * fit.radius and abs(a + b - 2 * fit.radius) < 0.25 * fit.radius
+        if ok:
+            return float(a + b), fit.rms
     return 2.0 * fit.radius, fit.rms
 
 

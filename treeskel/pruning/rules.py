@@ -101,7 +101,7 @@ def crowded(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
     hits: Hits = {}
     by_axis: dict[int, list[Lateral]] = {}
     for lat in lats.values():
-        if lat.seg.parent_segment is None or lat.ratio < p.crowded_min_ratio:
+        if lat.seg.parent_segment is None or lat.ratio < p.crowded_min_ratio or lat.seg.order < p.crowded_min_order:
             continue
         by_axis.setdefault(ctx.axis_start(lat.seg.parent_segment), []).append(lat)
     for group in by_axis.values():
@@ -180,7 +180,7 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
             continue
         # The thinner branch at the contact goes; never the trunk or what continues it.
         cands = [(rad[ii], sa, sb), (rad[jj], sb, sa)]
-        cands = [c_ for c_ in cands if c_[1] != 0 and c_[1] in lats]
+        cands = [c_ for c_ in cands if c_[1] != 0 and c_[1] in lats and lats[c_[1]].seg.order >= p.crossing_min_order]
         if not cands:
             continue
         _, victim, other = min(cands, key=lambda x: (round(float(x[0]), 5), -x[1]))

@@ -1,0 +1,274 @@
+"""Benchmark of branch geometry and pruning candidates on synthetic trees with planted defects.
+
+Two settings:
+
+- ``truth``: the generator's skeleton (radii removed) with the generator's point-to-node
+  assignment, so the numbers isolate the geometry and pruning stages;
+- ``pipeline``: the whole method end to end (``treeskel.pipeline.run``) on the same clouds.
+
+Seeds default to 2100-2111: none of them was looked at while the rules were written (development
+used seeds below 2000 and 2001-2005).
+
+Scores
+------
+- pruning precision / recall: a candidate matches a planted defect when its cut is within 10 cm of
+  the true cut (one-to-one, nearest first);
+- trunk diameter error at 0.5 m and 1.3 m (mm);
+- branch diameter MAE (mm) over skeleton nodes of branches of 2 cm and more (the nearest estimated
+  node within 3 cm in the pipeline setting);
+- elevation-angle error (deg) of the first 0.5 m of every major lateral at least 0.5 m long
+  (pipeline setting only: in the truth setting node positions are exact, so angles are too).
+
+Usage::
+
+    python bench/bench_pruning.py [--seeds 2100-2111] [--points 200000] [--mode truth|pipeline|both]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from treeskel import labels as L  # noqa: E402
+from treeskel.geometry import describe, measure  # noqa: E402
+from treeskel.geometry.topology import Topology, apply_transform  # noqa: E402
+from treeskel.params import PruningParams  # noqa: E402
+from treeskel.pruning import find_candidates  # noqa: E402
+from treeskel.pruning.context import Context  # noqa: E402
+from treeskel.synth import SynthParams, make_tree  # noqa: E402
+
+LITERATURE = [
+    ("trunk diameter error [mm]", "4.71 (AppleQSM, 84 apple trees)", "<= 2"),
+    ("branch diameter MAE [mm]", "6.86 (AppleQSM)", "<= 4"),
+    ("branch elevation error [deg]", "7.48 (AppleQSM)", "<= 5"),
+    ("pruning precision", "-", ">= 0.90"),
+    ("pruning recall", "~0.89 walnut; 0.85 long / 0.69 overlapping (apple, rules)", ">= 0.85"),
+]
+
+
+def match_cuts(cands: list[np.ndarray], truth: list[np.ndarray], tol: float = 0.10) -> list[tuple[int, int, float]]:
+    """One-to-one matches (candidate, truth, distance), nearest pairs first, within ``tol``."""
+    pairs = sorted((float(np.linalg.norm(c - t)), i, j) for i, c in enumerate(cands) for j, t in enumerate(truth))
+    used_c, used_t, out = set(), set(), []
+    for d, i, j in pairs:
+        if d > tol:
+            break
+        if i not in used_c and j not in used_t:
+            used_c.add(i)
+            used_t.add(j)
+            out.append((i, j, d))
+    return out
+
+
+def strip_radii(graph):
+    return graph.model_copy(update={"nodes": [n.model_copy(update={"radius": None}) for n in graph.nodes],
+                                    "segments": [], "trunk": None})
+
+
+def diameter_errors(est, truth) -> np.ndarray:
+    """|d_est - d_true| over truth branch nodes with d_true >= 2 cm (nearest estimated node within 3 cm)."""
+    tl = apply_transform(np.array(truth.transform), np.array([n.xyz for n in truth.nodes]))
+    el = apply_transform(np.array(est.transform), np.array([n.xyz for n in est.nodes]))
+    tr = np.array([2 * (n.radius or 0) for n in truth.nodes])
+    er = np.array([2 * (n.radius or 0) for n in est.nodes])
+    tk = np.array([n.kind == "branch" for n in truth.nodes])
+    ek = np.array([n.kind == "branch" for n in est.nodes])
+    sel = tk & (tr >= 0.02)
+    if not ek.any() or not sel.any():
+        return np.zeros(0)
+    d, j = cKDTree(el[ek]).query(tl[sel], distance_upper_bound=0.03)
+    ok = np.isfinite(d)
+    return np.abs(er[ek][j[ok]] - tr[sel][ok])
+
+
+def _pca_dir(p: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    c = p - p.mean(axis=0)
+    _, vecs = np.linalg.eigh(c.T @ c)
+    d = vecs[:, -1]
+    return d if d @ ref >= 0 else -d
+
+
+def elevation_errors(est, truth_desc, span: float = 0.5) -> tuple[np.ndarray, int]:
+    """Elevation error of the first ``span`` of each truth lateral (>= span long); and how many were tried."""
+    ctx = Context(truth_desc)
+    et = Topology.from_graph(est)
+    etree = cKDTree(et.pos)
+    errs, tried = [], 0
+    for sid, seg in ctx.segments.items():
+        if sid == 0 or seg.continues_parent:
+            continue
+        lat = ctx.lateral(sid)
+        if lat is None or lat.axis_length < span:
+            continue
+        tried += 1
+        nodes = [k for k in lat.axis_nodes if ctx.topo.depth[k] - ctx.topo.depth[lat.junction] <= span]
+        if len(nodes) < 3:
+            continue
+        tp = ctx.topo.pos[nodes]
+        tdir = _pca_dir(tp, tp[-1] - tp[0])
+        d, j = etree.query(tp, distance_upper_bound=0.04)
+        ok = np.isfinite(d)
+        idx = np.unique(j[ok])
+        if len(idx) < 3 or np.linalg.norm(et.pos[idx].max(0) - et.pos[idx].min(0)) < span / 2:
+            continue
+        edir = _pca_dir(et.pos[idx], tdir)
+        errs.append(abs(np.degrees(np.arcsin(np.clip(edir[2], -1, 1))) - np.degrees(np.arcsin(np.clip(tdir[2], -1, 1)))))
+    return np.array(errs), tried
+
+
+def pipeline_graph(tree):
+    """Run the pipeline; measure geometry here if the pipeline did not (nearest-node point assignment)."""
+    from treeskel.pipeline import run
+
+    res = run(tree.cloud)
+    g = res.graph
+    if g.segments:
+        return g
+    t = np.array(g.transform)
+    xyz = apply_transform(t, tree.cloud.xyz)
+    topo = Topology.from_graph(g)
+    major = L.is_major(res.labels) & (res.labels != L.UNASSIGNED)
+    owner = np.full(len(xyz), -1, np.int64)
+    if major.any():
+        _, j = cKDTree(topo.pos).query(xyz[major])
+        owner[major] = topo.ids[j]
+    return measure(g, xyz, owner)
+
+
+def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool) -> dict:
+    report = find_candidates(graph, params)
+    truth = [np.array(d["cut_xyz"]) for d in tree.pruning_truth]
+    cands = [np.array(c.cut_xyz) for c in report.candidates]
+    m = match_cuts(cands, truth)
+    sel = [c.selected for c in report.candidates]
+    m_sel = match_cuts([c for c, s in zip(cands, sel, strict=True) if s], truth)
+    kinds = [d["kind"] for d in tree.pruning_truth]
+    found = {j for _, j, _ in m}
+    out = {
+        "n_truth": len(truth), "n_cand": len(cands), "tp": len(m), "n_sel": int(sum(sel)), "tp_sel": len(m_sel),
+        "kinds": kinds, "found": [k in found for k in range(len(truth))],
+        "fp_rules": [[h.rule for h in c.rules] for i, c in enumerate(report.candidates) if i not in {a for a, _, _ in m}],
+        "cut_dist": [d for _, _, d in m],
+    }
+    tm = graph.trunk
+    out["trunk05"] = abs(tm.diameter_05 - tree.trunk_diameter_05) * 1000 if tm and tm.diameter_05 else np.nan
+    out["trunk13"] = abs(tm.diameter_13 - tree.trunk_diameter_13) * 1000 if tm and tm.diameter_13 else np.nan
+    de = diameter_errors(graph, tree.skeleton)
+    out["diam_err"] = de * 1000
+    if with_angles:
+        ee, tried = elevation_errors(graph, truth_desc)
+        out["elev_err"], out["elev_tried"] = ee, tried
+    return out
+
+
+def summarise(name: str, rows: list[dict]) -> dict:
+    tp = sum(r["tp"] for r in rows)
+    nc = sum(r["n_cand"] for r in rows)
+    nt = sum(r["n_truth"] for r in rows)
+    tps = sum(r["tp_sel"] for r in rows)
+    ns = sum(r["n_sel"] for r in rows)
+    t05 = np.array([r["trunk05"] for r in rows], float)
+    t13 = np.array([r["trunk13"] for r in rows], float)
+    de = np.concatenate([r["diam_err"] for r in rows]) if rows else np.zeros(0)
+    s = {
+        "precision": tp / nc if nc else float("nan"), "recall": tp / nt if nt else float("nan"),
+        "precision_selected": tps / ns if ns else float("nan"), "recall_selected": tps / nt if nt else float("nan"),
+        "trunk05_mean": np.nanmean(t05), "trunk05_max": np.nanmax(t05), "trunk13_mean": np.nanmean(t13),
+        "trunk13_max": np.nanmax(t13), "branch_mae": float(de.mean()) if len(de) else float("nan"),
+        "n_diam": len(de), "tp": tp, "n_cand": nc, "n_truth": nt,
+    }
+    if "elev_err" in rows[0]:
+        ee = np.concatenate([r["elev_err"] for r in rows])
+        s["elev_mae"] = float(ee.mean()) if len(ee) else float("nan")
+        s["elev_n"] = f"{len(ee)}/{sum(r['elev_tried'] for r in rows)}"
+    by_kind: dict[str, list[bool]] = {}
+    for r in rows:
+        for k, f in zip(r["kinds"], r["found"], strict=True):
+            by_kind.setdefault(k, []).append(f)
+    s["recall_by_kind"] = {k: f"{sum(v)}/{len(v)}" for k, v in sorted(by_kind.items())}
+    fp: dict[str, int] = {}
+    for r in rows:
+        for rules in r["fp_rules"]:
+            fp[rules[0]] = fp.get(rules[0], 0) + 1
+    s["fp_by_first_rule"] = fp
+    print(f"\n== {name}: {len(rows)} trees ==")
+    print(f"pruning: {tp}/{nc} candidates match a planted defect (precision {s['precision']:.3f}), "
+          f"{tp}/{nt} defects found (recall {s['recall']:.3f}); this season's selection: precision "
+          f"{s['precision_selected']:.3f}, recall {s['recall_selected']:.3f}")
+    print(f"recall by kind: {s['recall_by_kind']}; unmatched candidates by first rule: {fp}")
+    print(f"trunk diameter error: 0.5 m mean {s['trunk05_mean']:.2f} mm (max {s['trunk05_max']:.2f}), "
+          f"1.3 m mean {s['trunk13_mean']:.2f} mm (max {s['trunk13_max']:.2f})")
+    print(f"branch diameter MAE (>= 2 cm): {s['branch_mae']:.2f} mm over {s['n_diam']} nodes")
+    if "elev_mae" in s:
+        print(f"branch elevation error: {s['elev_mae']:.2f} deg over {s['elev_n']} laterals")
+    return s
+
+
+def table(results: dict[str, dict]) -> None:
+    print("\n| measure | literature | target | " + " | ".join(results) + " |")
+    print("|---|---|---|" + "---|" * len(results))
+    keys = [
+        ("trunk diameter error [mm]", lambda s: f"{max(s['trunk05_mean'], s['trunk13_mean']):.2f}"),
+        ("branch diameter MAE [mm]", lambda s: f"{s['branch_mae']:.2f}"),
+        ("branch elevation error [deg]", lambda s: f"{s['elev_mae']:.2f}" if "elev_mae" in s else "exact (truth nodes)"),
+        ("pruning precision", lambda s: f"{s['precision']:.3f}"),
+        ("pruning recall", lambda s: f"{s['recall']:.3f}"),
+    ]
+    for (label, lit, target), (_, fn) in zip(LITERATURE, keys, strict=True):
+        print(f"| {label} | {lit} | {target} | " + " | ".join(fn(s) for s in results.values()) + " |")
+
+
+def parse_seeds(text: str) -> list[int]:
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(x) for x in text.split(",")]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="2100-2111")
+    ap.add_argument("--points", type=int, default=200_000)
+    ap.add_argument("--mode", choices=("truth", "pipeline", "both"), default="both")
+    ap.add_argument("--profile", default="meadow_high_stem")
+    args = ap.parse_args(argv)
+    params = PruningParams(profile=args.profile)
+    rows: dict[str, list[dict]] = {"truth": [], "pipeline": []}
+    for seed in parse_seeds(args.seeds):
+        t0 = time.perf_counter()
+        tree = make_tree(SynthParams(seed=seed, n_points=args.points))
+        truth_desc = describe(tree.skeleton)
+        line = f"seed {seed}: {len(tree.pruning_truth)} planted ({', '.join(d['kind'] for d in tree.pruning_truth)})"
+        if args.mode in ("truth", "both"):
+            t1 = time.perf_counter()
+            xyz = apply_transform(np.array(tree.skeleton.transform), tree.cloud.xyz)
+            g = measure(strip_radii(tree.skeleton), xyz, tree.point_node)
+            r = evaluate(g, tree, truth_desc, params, with_angles=False)
+            r["seconds"] = time.perf_counter() - t1
+            rows["truth"].append(r)
+            line += f"; truth {r['tp']}/{r['n_cand']} of {r['n_truth']} ({r['seconds']:.1f} s)"
+        if args.mode in ("pipeline", "both"):
+            t1 = time.perf_counter()
+            try:
+                g = pipeline_graph(tree)
+                r = evaluate(g, tree, truth_desc, params, with_angles=True)
+                r["seconds"] = time.perf_counter() - t1
+                rows["pipeline"].append(r)
+                line += f"; pipeline {r['tp']}/{r['n_cand']} of {r['n_truth']} ({r['seconds']:.1f} s)"
+            except Exception as err:  # a benchmark reports a failure and goes on
+                line += f"; pipeline failed: {type(err).__name__}: {err}"
+        print(line + f" [{time.perf_counter() - t0:.1f} s]", flush=True)
+    results = {name: summarise(name, r) for name, r in rows.items() if r}
+    table(results)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
