@@ -149,32 +149,39 @@ class _Builder:
         return ax
 
     def radii(self, ax: Axis, s: np.ndarray, r0: float, taper: float, forks: dict[int, list[dict]], major: bool) -> int:
-        """Walk the axis: taper, then the pipe-model drop at every fork.
+        """Walk the axis: taper, and the pipe-model drop at every fork.
 
         ``forks[j]`` lists the children at node j as dicts with ``ratio`` (of the parent's radius
-        there) or ``radius``; the walk writes the radius given to each child into ``child["r"]``.
+        there), ``share`` (of the parent's ``r**a``) or ``radius``; the walk writes the radius given
+        to each child into ``child["r"]``. The parent's drop from ``r`` to ``(r**a - sum r_c**a)**(1/a)``
+        is spread over a collar of two child radii past the fork (no step in the bark), so the pipe
+        model holds between the radius at the fork node and the radius one collar further on.
         A major axis ends before its radius falls below MAJOR_END_RADIUS; returns the kept node count.
         """
         n = len(s)
         r_in = np.empty(n)
-        r_out = np.empty(n)
-        r = r0
+        ramps: list[tuple[float, float, float]] = []  # (start s, length, ratio)
         end = n
         for j in range(n):
-            if j:
-                r *= np.exp(-taper * (s[j] - s[j - 1]))
+            r = r0 * np.exp(-taper * s[j])
+            for sf, dl, ratio in ramps:
+                r *= 1 + (ratio - 1) * min(max((s[j] - sf) / dl, 0.0), 1.0)
             if major and r < MAJOR_END_RADIUS:
                 end = j
                 break
             r_in[j] = r
             kids = forks.get(j, [])
             for c in kids:
-                c["r"] = min(c["ratio"] * r, 0.9 * r) if "ratio" in c else min(c["radius"], 0.6 * r)
+                if "ratio" in c:
+                    c["r"] = min(c["ratio"] * r, 0.9 * r)
+                elif "share" in c:
+                    c["r"] = (c["share"] * r**self.a) ** (1 / self.a)
+                else:
+                    c["r"] = min(c["radius"], 0.6 * r)
             if kids:
-                rest = r**self.a - sum(c["r"] ** self.a for c in kids)
-                r = rest ** (1 / self.a)
-            r_out[j] = r
+                rest = max(r**self.a - sum(c["r"] ** self.a for c in kids), 0.0)
+                ramps.append((s[j], max(2 * max(c["r"] for c in kids), 0.02), rest ** (1 / self.a) / r))
         ax.pts = ax.pts[:end]
         ax.r_in = r_in[:end]
-        ax.r_out = r_out[:end]
+        ax.r_out = r_in[:end].copy()
         return end

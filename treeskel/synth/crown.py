@@ -291,33 +291,23 @@ def design(
     flare = rng.uniform(0.12, 0.35)
     taper_t = rng.uniform(0.01, 0.05)
     r_base = trunk_radius * np.exp(taper_t * 1.0)
-    r_in = r_base * np.exp(-taper_t * ts) * (1 + flare * np.exp(-tpts[:, 2] / 0.12))
-    r_out = r_in.copy()
-    trunk = cd.b.add(
-        parent=-1, parent_node=0, kind="trunk", order=0, leading=0, major=True, pts=tpts, r_in=r_in, r_out=r_out
-    )
+    trunk = cd.b.add(parent=-1, parent_node=0, kind="trunk", order=0, leading=0, major=True, pts=tpts)
     # scaffold sizes by the pipe model: each junction takes a share of the remaining r**a
-    scaffold_nodes = []
-    scaffold_r = []
+    forks: dict[int, list[dict]] = {}
     for i, j in enumerate(jn):
-        r = r_in[j] if i == 0 else r_out[jn[i - 1]] * np.exp(-taper_t * (ts[j] - ts[jn[i - 1]]))
-        r_in[j] = r
         remaining = n_leading - i
         if i < len(jn) - 1:
-            share = rng.uniform(0.8, 1.2) / remaining
-            rs = (share * r**a) ** (1 / a)
-            rest = (r**a - rs**a) ** (1 / a)
-            scaffold_nodes.append(j)
-            scaffold_r.append(rs)
-            r_out[j] = rest
-            r_out[j + 1 : jn[i + 1] + 1] = rest * np.exp(-taper_t * (ts[j + 1 : jn[i + 1] + 1] - ts[j]))
-            r_in[j + 1 : jn[i + 1] + 1] = r_out[j + 1 : jn[i + 1] + 1]
+            forks[j] = [{"share": rng.uniform(0.8, 1.2) / remaining}]
         else:
             u = rng.uniform(0.4, 0.6)
-            for w in (u, 1 - u):
-                scaffold_nodes.append(j)
-                scaffold_r.append((w * r**a) ** (1 / a))
-            r_out[j] = 0.0
+            forks[j] = [{"share": u}, {"share": 1 - u}]
+    cd.b.radii(trunk, ts, r_base, taper_t, forks, major=False)
+    f = 1 + flare * np.exp(-tpts[:, 2] / 0.12)
+    trunk.r_in = trunk.r_in * f
+    trunk.r_out = trunk.r_out * f
+    r_in = trunk.r_in
+    scaffold_nodes = [j for j in jn for _ in forks[j]]
+    scaffold_r = [c["r"] for j in jn for c in forks[j]]
     # --- scaffold geometry first (crossing defects aim at a neighbour) ----------------------
     n = n_leading
     az0 = rng.uniform(0, 2 * np.pi)
@@ -370,7 +360,7 @@ def design(
         pipe_exponent=a,
         clear_stem=float(tpts[jn[0], 2]),
         trunk_top=float(tpts[top, 2]),
-        ellipticity=float(rng.uniform(0.02, 0.08)),
+        ellipticity=float(rng.uniform(0.01, 0.04)),
         ellipse_phase=float(rng.uniform(0, np.pi)),
         bark=np.column_stack(
             [rng.integers(8, 30, 6), rng.uniform(0, 2 * np.pi, 6), rng.uniform(2, 12, 6), rng.uniform(0.0008, 0.002, 6)]

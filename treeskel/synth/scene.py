@@ -21,11 +21,18 @@ def fourier_field(rng: np.random.Generator, dim: int, n_waves: int, wavelengths:
     ph = rng.uniform(0, 2 * np.pi, n_waves)
     amp = np.sqrt(2.0 / n_waves)
 
+    k32 = k.astype(np.float32)
+
     def f(x: np.ndarray) -> np.ndarray:
-        out = np.zeros(len(x), dtype=np.float32)
-        for i in range(n_waves):
-            out += np.cos(x @ k[i] + ph[i]).astype(np.float32)
-        return out * amp
+        # float32 in chunks: the field is smooth, a micrometre of rounding does not matter
+        out = np.empty(len(x), dtype=np.float32)
+        for s in range(0, len(x), 1_000_000):
+            xs = x[s : s + 1_000_000].astype(np.float32)
+            acc = np.zeros(len(xs), dtype=np.float32)
+            for i in range(n_waves):
+                acc += np.cos(xs @ k32[i] + np.float32(ph[i]))
+            out[s : s + len(xs)] = acc * np.float32(amp)
+        return out
 
     return f
 
@@ -36,7 +43,7 @@ def hole_mask(rng, xyz, nrm, seg_axis, n_axes, hole_rate, trunk_top):
     crown) and toward one side of a few branches (one-sided coverage)."""
     if hole_rate <= 0:
         return np.ones(len(xyz), dtype=bool)
-    field = fourier_field(rng, 3, 14, (0.12, 0.6))
+    field = fourier_field(rng, 3, 10, (0.12, 0.6))
     score = field(xyz)
     z = xyz[:, 2]
     high = np.clip((z - 2.0) / 3.0, 0, 1).astype(np.float32)

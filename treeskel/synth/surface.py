@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from treeskel.synth.architecture import Architecture
@@ -85,16 +86,18 @@ def build_segments(arch: Architecture) -> Segments:
             continue
         par = arch.axes[ax.parent]
         j = ax.parent_node
-        rp = par.r_in[j]
         rc = ax.r_in[0]
         c0, c1 = nseg_of[ax.id]
         p0, p1 = nseg_of[par.id]
         s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(ax.pts, axis=0), axis=1))])
-        # child segments that may lie inside the parent
-        reach = 3.2 * rp + 0.02
-        child_near = [c0 + i for i in range(c1 - c0) if i < len(s) and s[min(i, len(s) - 1)] < reach]
+        # child segments that may lie inside the parent: the one from the parent's axis to the
+        # exit node, and the next when the child is thick
+        child_near = [c0 + i for i in range(min(c1 - c0, len(s) - 1)) if s[i] < s[1] + rc]
         step = max(np.linalg.norm(par.pts[min(j + 1, len(par.pts) - 1)] - par.pts[max(j - 1, 0)]) / 2, 0.01)
-        k = int(np.ceil(3.2 * rc / step)) + 1
+        dp = par.pts[min(j + 1, len(par.pts) - 1)] - par.pts[max(j - 1, 0)]
+        dc = ax.pts[1] - ax.pts[0]
+        sin = np.linalg.norm(np.cross(_unit(dp), _unit(dc)))
+        k = int(np.ceil(rc / max(sin, 0.35) / step)) + 1
         par_near = [p0 + i for i in range(max(0, j - k), min(p1 - p0, j + k))]
         for cs in child_near:
             blockers[cs].update(par_near)
@@ -122,8 +125,15 @@ def surface_area(seg: Segments) -> float:
     return float(np.sum(np.pi * (seg.r0 + seg.r1) * np.sqrt(L**2 + (seg.r0 - seg.r1) ** 2)))
 
 
+CHUNK_CELLS = 2_000_000
+
+
 def sample(seg: Segments, arch: Architecture, spacing: float, rng: np.random.Generator):
-    """Points on all tubes at the given spacing. Returns (xyz, normal float32, segment id int32)."""
+    """Points on all tubes at the given spacing. Returns (xyz, normal float32, segment id int32).
+
+    Works through the segments in chunks of about CHUNK_CELLS points so that memory stays a small
+    multiple of the output.
+    """
     d = seg.b - seg.a
     L = np.linalg.norm(d, axis=1)
     slant = np.sqrt(L**2 + (seg.r0 - seg.r1) ** 2)
@@ -131,41 +141,93 @@ def sample(seg: Segments, arch: Architecture, spacing: float, rng: np.random.Gen
     n_th = np.maximum(_stoch_round(circ / spacing, rng), 1)
     n_t = _stoch_round(slant * circ / spacing**2 / n_th, rng)
     cells = n_t * n_th
-    seg_id = np.repeat(np.arange(len(seg), dtype=np.int32), cells)
-    start = np.repeat(np.cumsum(cells) - cells, cells)
-    k = np.arange(len(seg_id), dtype=np.int64) - start
-    del start
-    nth = n_th[seg_id]
-    it = k // nth
-    ith = k - it * nth
-    del k
-    jit = 0.8
-    n = len(seg_id)
-    t = (it + 0.5 + jit * (rng.random(n) - 0.5)) / n_t[seg_id]
     phase = rng.uniform(0, 2 * np.pi, len(seg))
-    th = 2 * np.pi * (ith + 0.5 * (it % 2) + 0.5 + jit * (rng.random(n) - 0.5)) / nth + phase[seg_id]
-    del it, ith, nth
-    u = _unit(np.cross(d, np.where(np.abs(_unit(d)[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
-    v = np.cross(_unit(d), u)
-    r = seg.r0[seg_id] + (seg.r1 - seg.r0)[seg_id] * t
-    is_trunk = seg.trunk[seg_id]
-    if is_trunk.any():
-        # ellipse and bark ridges on the trunk; both average to zero over the circumference
-        tt = th[is_trunk] - phase[seg_id[is_trunk]]
-        z = seg.a[:, 2][seg_id[is_trunk]] + d[:, 2][seg_id[is_trunk]] * t[is_trunk]
-        f = 1 + arch.ellipticity * np.cos(2 * (tt - arch.ellipse_phase))
-        rough = np.zeros(len(tt))
-        for m, ph, w, amp in arch.bark:
-            rough += amp * np.cos(int(m) * tt + ph + w * z)
-        r[is_trunk] = r[is_trunk] * f + rough
-        th[is_trunk] = tt  # a fixed angular origin along the trunk keeps the ellipse coherent
-    cos, sin = np.cos(th), np.sin(th)
-    del th
-    nrm = (cos[:, None] * u[seg_id] + sin[:, None] * v[seg_id]).astype(np.float32)
-    del cos, sin
-    xyz = seg.a[seg_id] + d[seg_id] * t[:, None] + r[:, None] * nrm
-    keep = ~_inside_blockers(xyz, seg_id, seg)
+    du = _unit(d)
+    u = _unit(np.cross(d, np.where(np.abs(du[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])))
+    v = np.cross(du, u)
+    bounds = np.searchsorted(np.cumsum(cells), np.arange(CHUNK_CELLS, cells.sum() + CHUNK_CELLS, CHUNK_CELLS))
+    out = []
+    lo = 0
+    for hi in np.unique(np.append(bounds + 1, len(seg))):
+        hi = min(int(hi), len(seg))
+        if hi <= lo:
+            continue
+        out.append(_sample_chunk(seg, arch, rng, lo, hi, n_t, n_th, cells, phase, d, u, v))
+        lo = hi
+    if not out:
+        return np.empty((0, 3)), np.empty((0, 3), np.float32), np.empty(0, np.int32)
+    return tuple(np.concatenate(x) for x in zip(*out, strict=True))
+
+
+def _sample_chunk(seg, arch, rng, lo, hi, n_t, n_th, cells, phase, d, u, v):
+    c = cells[lo:hi]
+    n = int(c.sum())
+    start = (np.cumsum(c) - c).astype(np.int64)
+    jit = rng.random((n, 2))
+    xyz = np.empty((n, 3))
+    nrm = np.empty((n, 3), np.float32)
+    seg_id = np.empty(n, np.int32)
+    inside = np.zeros(n, np.bool_)
+    _kernel(lo, hi, start, n_t, n_th, jit, seg.a, d, seg.b, seg.r0, seg.r1, u, v, phase, seg.trunk,
+            float(arch.ellipticity), float(arch.ellipse_phase), np.ascontiguousarray(arch.bark, dtype=np.float64),
+            seg.block_ptr, seg.block_idx, xyz, nrm, seg_id, inside)  # fmt: skip
+    keep = ~inside
     return xyz[keep], nrm[keep], seg_id[keep]
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel(lo, hi, start, n_t, n_th, jit, a, d, b, r0, r1, u, v, phase, trunk, ell, ell_phase, bark,
+            block_ptr, block_idx, xyz, nrm, seg_id, inside):  # fmt: skip
+    """One jittered grid per segment (rows: along the axis, columns: around it), then the test
+    against the tubes that block this segment (its parent or child near a fork)."""
+    two_pi = 2.0 * np.pi
+    for sgi in numba.prange(hi - lo):
+        sg = lo + sgi
+        nt = n_t[sg]
+        nth = n_th[sg]
+        base = start[sgi]
+        for k in range(nt * nth):
+            q = base + k
+            it = k // nth
+            ith = k - it * nth
+            t = (it + 0.5 + 0.8 * (jit[q, 0] - 0.5)) / nt
+            th = two_pi * (ith + 0.5 * (it % 2) + 0.5 + 0.8 * (jit[q, 1] - 0.5)) / nth
+            r = r0[sg] + (r1[sg] - r0[sg]) * t
+            if trunk[sg]:
+                # ellipse and bark ridges average to zero over the circumference; a fixed angular
+                # origin along the trunk keeps them coherent from segment to segment
+                z = a[sg, 2] + d[sg, 2] * t
+                rough = 0.0
+                for m in range(bark.shape[0]):
+                    rough += bark[m, 3] * np.cos(int(bark[m, 0]) * th + bark[m, 1] + bark[m, 2] * z)
+                r = r * (1.0 + ell * np.cos(2.0 * (th - ell_phase))) + rough
+            else:
+                th += phase[sg]
+            ct = np.cos(th)
+            st = np.sin(th)
+            seg_id[q] = sg
+            for c in range(3):
+                nc = ct * u[sg, c] + st * v[sg, c]
+                nrm[q, c] = nc
+                xyz[q, c] = a[sg, c] + d[sg, c] * t + r * nc
+            for bi in range(block_ptr[sg], block_ptr[sg + 1]):
+                o = block_idx[bi]
+                ab0 = b[o, 0] - a[o, 0]
+                ab1 = b[o, 1] - a[o, 1]
+                ab2 = b[o, 2] - a[o, 2]
+                p0 = xyz[q, 0] - a[o, 0]
+                p1 = xyz[q, 1] - a[o, 1]
+                p2 = xyz[q, 2] - a[o, 2]
+                ll = ab0 * ab0 + ab1 * ab1 + ab2 * ab2
+                tt = (p0 * ab0 + p1 * ab1 + p2 * ab2) / max(ll, 1e-12)
+                tt = min(max(tt, 0.0), 1.0)
+                e0 = p0 - ab0 * tt
+                e1 = p1 - ab1 * tt
+                e2 = p2 - ab2 * tt
+                rb = r0[o] + (r1[o] - r0[o]) * tt
+                if e0 * e0 + e1 * e1 + e2 * e2 < (0.995 * rb) ** 2:
+                    inside[q] = True
+                    break
 
 
 def _inside_blockers(xyz: np.ndarray, seg_id: np.ndarray, seg: Segments) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +44,7 @@ class SynthTree:
     params: SynthParams
     resolved: dict
     architecture: Architecture = field(repr=False)
+    timings: dict = field(default_factory=dict, repr=False)
 
     def truth_dict(self) -> dict:
         """Everything of the truth that is not an array or a graph (``truth.json``)."""
@@ -108,6 +110,14 @@ def make_tree(params: SynthParams) -> SynthTree:
     >>> t.skeleton.root
     0
     """
+    timings: dict[str, float] = {}
+    t_last = [time.perf_counter()]
+
+    def tick(name: str) -> None:
+        now = time.perf_counter()
+        timings[name] = round(now - t_last[0], 4)
+        t_last[0] = now
+
     seeds = np.random.SeedSequence(params.seed).spawn(5)
     r_res, r_arch, r_surf, r_scene, r_col = (np.random.default_rng(s) for s in seeds)
     res = _resolve(params, r_res)
@@ -115,6 +125,7 @@ def make_tree(params: SynthParams) -> SynthTree:
     arch = design(r_arch, res["clear_stem"], res["n_leading"], res["trunk_radius"], params.pipe_exponent, kinds)
     seg = build_segments(arch)
     sk = index_skeleton(arch)
+    tick("design")
 
     n = params.n_points
     n_out = int(round(params.outlier_rate * n))
@@ -134,8 +145,8 @@ def make_tree(params: SynthParams) -> SynthTree:
         # rare: fewer points than expected (small trees, many forks); sample a little denser
         spacing *= float(np.sqrt(len(xyz) / (n_tree * 1.05)))
     if len(xyz) > n_tree:
-        pick = np.sort(r_surf.permutation(len(xyz))[:n_tree])
-        xyz, nrm, sid = xyz[pick], nrm[pick], sid[pick]
+        xyz, nrm, sid = _thin_to(r_surf, n_tree, xyz, nrm, sid)
+    tick("bark")
     if params.noise_sigma > 0:
         xyz = xyz + r_surf.normal(0, params.noise_sigma, xyz.shape)
 
@@ -173,6 +184,7 @@ def make_tree(params: SynthParams) -> SynthTree:
         parts_xyz.append(o_xyz)
         parts_kind.append(o_kind)
         parts_nrm.append(np.tile(np.array([[0, 0, 1]], np.float32), (len(o_xyz), 1)))
+    tick("scene")
     all_xyz = np.vstack(parts_xyz)
     all_kind = np.concatenate(parts_kind)
     n_all = len(all_xyz)
@@ -191,6 +203,7 @@ def make_tree(params: SynthParams) -> SynthTree:
             a = r_col.uniform(0.45, 1.0, (len(f_xyz), 1))
             rgb[fr] = np.clip(a * rgb[fr] + (1 - a) * rgb[f_src], 0, 255).astype(np.uint8)
         del all_nrm
+    tick("colour")
     # points in a scanner-like arbitrary order, not grouped by what they are
     order = r_scene.permutation(n_all)
     all_xyz, all_kind, labels, point_node = all_xyz[order], all_kind[order], labels[order], point_node[order]
@@ -200,6 +213,7 @@ def make_tree(params: SynthParams) -> SynthTree:
     G = scene.invert_rigid(M)
     world = all_xyz @ M[:3, :3].T
     world += M[:3, 3]
+    tick("place")
     cloud = Cloud(world, rgb=rgb, source=SourceInfo(format="memory", header={"generator": "treeskel.synth"}))
 
     node_points = np.bincount(point_node[point_node >= 0], minlength=len(sk.radius))
@@ -211,6 +225,7 @@ def make_tree(params: SynthParams) -> SynthTree:
     skeleton = skeleton_graph(sk, M, G, node_points, lead_base, lead_pts)
     reference = reference_graph(skeleton)
     trunk = arch.axes[0]
+    tick("truth")
     res = res | {
         "clear_stem_actual": arch.clear_stem,
         "trunk_top": arch.trunk_top,
@@ -232,4 +247,16 @@ def make_tree(params: SynthParams) -> SynthTree:
         params=params,
         resolved=res,
         architecture=arch,
+        timings=timings,
     )
+
+
+def _thin_to(rng: np.random.Generator, n: int, *arrays):
+    """Exactly ``n`` of the rows, chosen at random, order kept (cheaper than a full permutation)."""
+    m = len(arrays[0])
+    keep = rng.random(m) < n / m
+    diff = int(keep.sum()) - n
+    idx = np.flatnonzero(keep if diff >= 0 else ~keep)
+    flip = idx[rng.choice(len(idx), abs(diff), replace=False)]
+    keep[flip] = diff < 0
+    return tuple(a[keep] for a in arrays)
