@@ -32,12 +32,18 @@ class GroundParams(BaseModel):
     ransac_distance: float = Field(0.05, gt=0, le=1, description="RANSAC plane inlier distance, m.")
     ransac_iterations: int = Field(2000, ge=10, le=100000, description="RANSAC plane iterations.")
     max_tilt_deg: float = Field(30.0, gt=0, le=60, description="A plane tilted more than this is not taken as ground.")
+    column_size: float = Field(0.25, gt=0, le=10, description="Side of the x/y columns whose lowest points may vote for the ground, m.")
+    candidate_band: float = Field(0.2, gt=0, le=5, description="Points within this of their column's lowest point are ground candidates, m.")
+    min_coverage: float = Field(0.3, ge=0, le=1, description="The plane's inliers must reach this fraction of the occupied columns.")
+    max_below_fraction: float = Field(0.02, ge=0, le=1, description="At most this fraction of the cloud may lie below the plane.")
+    fallback_percentile: float = Field(0.1, ge=0, le=50, description="Without a ground plane, z = 0 at this percentile of heights.")
 
 
 class GroundFilterParams(BaseModel):
     model_config = _FROZEN
-    n_estimators: int = Field(100, ge=1, le=1000, description="Random-forest trees.")
-    max_depth: int | None = Field(20, ge=1, le=100)
+    n_estimators: int = Field(100, ge=1, le=1000, description="Random-forest trees (used by `treeskel train`).")
+    max_depth: int | None = Field(20, ge=1, le=100, description="Maximum tree depth (used by `treeskel train`).")
+    max_height: float = Field(0.6, gt=0, le=10, description="Points higher than this above the ground plane are tree without asking the forest, m.")
 
 
 class ColourNoiseParams(BaseModel):
@@ -63,6 +69,33 @@ class BranchClassifierParams(BaseModel):
     radii: tuple[float, float, float, float] = Field(
         (0.02, 0.04, 0.08, 0.15), description="Feature search radii, m (paper Table 1: 2, 4, 8, 15 cm)."
     )
+    feature_grids: tuple[float, float, float, float] = Field(
+        (0.0, 0.01, 0.02, 0.0375),
+        description="Voxel edge each radius is evaluated on, m (0: the subsample itself); coarser levels keep large radii cheap.",
+    )
+
+
+class CylinderParams(BaseModel):
+    model_config = _FROZEN
+    band_low: float = Field(0.3, ge=0, le=10, description="Lower edge of the stem band the trunk cylinder is fitted to, m above ground.")
+    band_high: float = Field(1.3, gt=0, le=20, description="Upper edge of that band, m above ground.")
+    slice_height: float = Field(0.1, gt=0, le=2, description="Height of the slices a circle is fitted to, m.")
+    ransac_iterations: int = Field(300, ge=10, le=100000, description="Three-point circle hypotheses per slice.")
+    ransac_tolerance: float = Field(0.01, gt=0, le=0.5, description="Circle RANSAC inlier distance and robust-loss scale, m.")
+    inlier_distance: float = Field(0.02, gt=0, le=0.5, description="Band points this close to the surface count as cylinder inliers, m.")
+    min_radius: float = Field(0.02, gt=0, le=1, description="Smallest trunk radius accepted, m.")
+    max_radius: float = Field(1.0, gt=0, le=5, description="Largest trunk radius accepted, m.")
+    min_slices: int = Field(3, ge=1, le=100, description="Slices whose circles must agree on one axis.")
+    min_points: int = Field(50, ge=3, description="Fewest band points to try a fit.")
+    max_tilt_deg: float = Field(45.0, gt=0, le=90, description="A trunk tilted more than this from vertical is rejected.")
+
+    @model_validator(mode="after")
+    def _band_order(self) -> CylinderParams:
+        if self.band_high <= self.band_low:
+            raise ValueError("cylinder band_high must be above band_low")
+        if self.max_radius <= self.min_radius:
+            raise ValueError("cylinder max_radius must exceed min_radius")
+        return self
 
 
 class TrunkParams(BaseModel):
@@ -316,6 +349,7 @@ class PipelineParams(BaseModel):
     colour_noise: ColourNoiseParams = Field(default_factory=ColourNoiseParams)
     outliers: OutlierParams = Field(default_factory=OutlierParams)
     branches: BranchClassifierParams = Field(default_factory=BranchClassifierParams)
+    cylinder: CylinderParams = Field(default_factory=CylinderParams)
     trunk: TrunkParams = Field(default_factory=TrunkParams)
     nodes: NodeParams = Field(default_factory=NodeParams)
     graph: GraphParams = Field(default_factory=GraphParams)

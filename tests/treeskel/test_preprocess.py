@@ -1,0 +1,74 @@
+"""Stages 1-6 end to end on small synthetic trees, with tiny models trained for the test."""
+
+import numpy as np
+import pytest
+
+from treeskel import labels as L
+from treeskel import modelstore, preprocess
+from treeskel.cloud import Cloud
+from treeskel.errors import ModelError, PipelineError
+from treeskel.params import PipelineParams
+from treeskel.train import synthetic_tree, train
+
+SMALL = PipelineParams.model_validate(
+    {"branches": {"n_estimators": 10}, "ground_filter": {"n_estimators": 10}, "colour_noise": {"n_estimators": 10}}
+)
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    d = tmp_path_factory.mktemp("models")
+    train(d, n_trees=3, params=SMALL, rows_per_tree=6000, tree_points=(40000, 60000))
+    return modelstore.load(d)
+
+
+@pytest.fixture(scope="module")
+def tree():
+    return synthetic_tree(1002, points=(80000, 80000))
+
+
+def test_contract_and_accuracy(models, tree):
+    cloud, truth = tree
+    calls = []
+    pre = preprocess.run(cloud, SMALL, models, progress=lambda s, f: calls.append((s, f)))
+    m = len(pre.sample_index)
+    assert pre.inverse.shape == (len(cloud),) and pre.inverse.max() < m
+    assert pre.xyz.shape == (m, 3) and pre.labels.shape == (m,) and pre.labels.dtype == np.int32
+    assert set(np.unique(pre.labels)) <= {L.GROUND, L.NOISE, L.MINOR, L.UNASSIGNED}
+    assert np.allclose(pre.xyz, cloud.xyz[pre.sample_index] @ pre.transform[:3, :3].T + pre.transform[:3, 3])
+    assert [s for s, _ in pre.timings] == [s for s, _ in calls]
+    assert all(b > a for (_, a), (_, b) in zip(calls, calls[1:]))
+    assert pre.cylinder is not None and 0.05 < pre.cylinder.radius < 0.2
+    t = truth[pre.sample_index]
+    ground_oa = np.mean((t == L.GROUND) == (pre.labels == L.GROUND))
+    wood = L.is_tree(t) & L.is_tree(pre.labels)
+    major_oa = np.mean(L.is_major(t[wood]) == (pre.labels[wood] == L.UNASSIGNED))
+    # tiny forests trained on three small trees: loose floors (the benchmark measures the real models)
+    assert ground_oa > 0.98, ground_oa
+    assert major_oa > 0.93, major_oa
+    # the ground sits at z = 0 in the levelled frame
+    assert abs(np.median(pre.xyz[t == L.GROUND, 2])) < 0.03
+
+
+def test_no_colour_no_ground_warn(models, tree):
+    cloud, truth = tree
+    tree_only = cloud.subset(truth != L.GROUND)
+    grey = Cloud(tree_only.xyz)
+    pre = preprocess.run(grey, SMALL, models)
+    text = " ".join(pre.warnings)
+    assert "colour-noise classification skipped" in text
+    assert "no ground plane" in text
+    assert not (pre.labels == L.GROUND).any()
+    assert pre.cylinder is not None
+
+
+def test_deterministic_and_errors(models, tree):
+    cloud, _ = tree
+    a = preprocess.run(cloud, SMALL, models)
+    b = preprocess.run(cloud, SMALL, models)
+    assert np.array_equal(a.labels, b.labels) and np.array_equal(a.transform, b.transform)
+    with pytest.raises(PipelineError):
+        preprocess.run(Cloud(np.zeros((2, 3))), SMALL, models)
+    wrong = modelstore.StoredModel(models.branches.estimator, models.branches.info, ("x",), {})
+    with pytest.raises(ModelError, match="treeskel train"):
+        preprocess.run(cloud, SMALL, modelstore.ModelSet(models.ground, models.colour_noise, wrong))

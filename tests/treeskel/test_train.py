@@ -1,0 +1,91 @@
+"""Training: deterministic, saved with skops + metadata, loaded only with trusted types; CLI."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from treeskel import modelstore
+from treeskel.cli import train as train_cli
+from treeskel.errors import ModelError, ParameterError
+from treeskel.params import PipelineParams
+from treeskel.train import FIRST_EVALUATION_SEED, train
+
+TINY = PipelineParams.model_validate(
+    {"branches": {"n_estimators": 3}, "ground_filter": {"n_estimators": 3}, "colour_noise": {"n_estimators": 3}}
+)
+KW = dict(n_trees=2, params=TINY, rows_per_tree=2000, tree_points=(20000, 30000))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    d = tmp_path_factory.mktemp("models")
+    return d, train(d, **KW)
+
+
+def test_files_metadata_and_roundtrip(trained):
+    d, result = trained
+    assert modelstore.exists(d)
+    ms = modelstore.load(d)
+    for role in modelstore.ROLES:
+        meta = json.loads((d / f"{role}.json").read_text())
+        assert meta["sha256"] == result[role].sha256 == getattr(ms, role).info.sha256
+        assert meta["version"] == result[role].version
+        assert meta["training"]["synthetic_seeds"] == [0, 1]
+        assert max(meta["training"]["synthetic_seeds"]) < FIRST_EVALUATION_SEED
+        assert meta["content_sha256"] == modelstore.content_digest(getattr(ms, role).estimator)
+        with zipfile.ZipFile(d / f"{role}.skops") as z:  # a skops archive, not a pickle
+            assert "schema.json" in z.namelist()
+    X = np.random.default_rng(0).random((50, len(ms.branches.feature_names))).astype(np.float32)
+    assert ms.branches.predict(X).shape == (50,)
+    assert [i.name for i in ms.infos()] == list(modelstore.ROLES)
+
+
+def test_training_is_deterministic(trained, tmp_path):
+    d, _ = trained
+    again = train(tmp_path, **KW)
+    for role in modelstore.ROLES:
+        a = json.loads((d / f"{role}.json").read_text())["content_sha256"]
+        b = json.loads((tmp_path / f"{role}.json").read_text())["content_sha256"]
+        assert a == b, role
+    assert again["branches"].version == json.loads((d / "branches.json").read_text())["version"]
+
+
+def test_missing_tampered_and_untrusted(trained, tmp_path):
+    with pytest.raises(ModelError, match="treeskel train"):
+        modelstore.load(tmp_path)
+    d, _ = trained
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for f in d.iterdir():
+        (bad / f.name).write_bytes(f.read_bytes())
+    (bad / "ground.skops").write_bytes((bad / "ground.skops").read_bytes()[:-10] + b"0123456789")
+    with pytest.raises(ModelError, match="sha256"):
+        modelstore.load(bad)
+    # a model whose file holds a type outside the trusted list is refused even with a matching hash
+    from sklearn.preprocessing import FunctionTransformer
+
+    odd = tmp_path / "odd"
+    for f in d.iterdir():
+        odd.mkdir(exist_ok=True)
+        (odd / f.name).write_bytes(f.read_bytes())
+    modelstore.save(FunctionTransformer(json.dumps), odd, "ground", "x", [], {})
+    with pytest.raises(ModelError, match="not trusted"):
+        modelstore.load(odd)
+
+
+def test_cli_if_missing_and_bad_arguments(trained, capsys):
+    import argparse
+
+    d, _ = trained
+    p = argparse.ArgumentParser()
+    train_cli.register(p.add_subparsers())
+    args = p.parse_args(["train", "--out", str(d), "--if-missing"])
+    assert args.func(args) == 0
+    assert "already present" in capsys.readouterr().out
+    args = p.parse_args(["train", "--out", str(d), "--trees", "0"])
+    with pytest.raises(ParameterError):
+        args.func(args)
+    with pytest.raises(ParameterError, match="evaluation"):
+        train(d / "x", n_trees=3, seed=400, params=TINY)

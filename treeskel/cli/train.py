@@ -1,0 +1,75 @@
+"""``treeskel train``: train the ground, colour-noise and branch classifiers (the default models)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from treeskel import modelstore
+from treeskel.train import DEFAULT_TREES, FIRST_EVALUATION_SEED, train
+
+DESCRIPTION = f"""\
+Train the three random forests the pipeline needs (ground/tree, colour noise, major/minor branches)
+and save them with their version, sha256 and training metadata.
+
+By default they are trained on {DEFAULT_TREES} synthetic trees (seeds seed*trees .. seed*trees+trees-1,
+all below {FIRST_EVALUATION_SEED}: synthetic seeds from {FIRST_EVALUATION_SEED} on are kept for evaluation), with
+varied tilt, holes, colour and ground. The same arguments give the same models. With --from-clouds
+they are trained on your own clouds: PLY or LAS/LAZ with a per-point 'label' field holding the codes
+of treeskel.labels (0 ground, 1 noise, 2 trunk, 3 minor branch, 10+k leading branch k); a model the
+clouds cannot teach (no ground, no colour) is trained on synthetic trees.
+
+Models go to --out, else $TREESKEL_MODEL_DIR, else ~/.local/share/treeskel/models; the pipeline and the
+workers load them from there without any network."""
+
+EPILOG = """\
+examples:
+  treeskel train                              # default models (a few minutes on 2 cores)
+  treeskel train --if-missing                 # only when there are none yet (used by `make models`)
+  treeskel train --out models/mine --from-clouds labelled1.ply labelled2.laz"""
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train the default classifiers (or your own from labelled clouds)",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", type=Path, help="model directory (default: $TREESKEL_MODEL_DIR or ~/.local/share/treeskel/models)")
+    p.add_argument("--if-missing", action="store_true", help="do nothing when the directory already holds all three models")
+    p.add_argument("--trees", type=int, default=DEFAULT_TREES, help=f"synthetic training trees (default: {DEFAULT_TREES})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the forests and the training trees (default: 0)")
+    p.add_argument("--from-clouds", nargs="+", type=Path, metavar="CLOUD", help="labelled PLY/LAS/LAZ clouds to train on")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from treeskel.errors import ParameterError
+
+    out = args.out or modelstore.default_dir()
+    if args.trees < 1:
+        raise ParameterError(f"--trees must be at least 1, got {args.trees}")
+    if args.seed < 0:
+        raise ParameterError(f"--seed must be >= 0, got {args.seed}")
+    if args.if_missing and modelstore.exists(out):
+        if not args.quiet:
+            print(f"models already present in {out}")
+        return 0
+    for path in args.from_clouds or ():
+        if not path.is_file():
+            raise ParameterError(f"{path}: no such file")
+
+    def say(msg: str) -> None:
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    result = train(out, n_trees=args.trees, seed=args.seed, from_clouds=args.from_clouds, progress=say)
+    if not args.quiet:
+        for role in modelstore.ROLES:
+            print(f"{role}: version {result[role].version}, sha256 {result[role].sha256[:12]}")
+        print(f"saved in {out} ({result['seconds']:.0f} s)")
+    return 0

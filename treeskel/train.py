@@ -1,0 +1,217 @@
+"""Training the three classifiers (``treeskel train``), deterministically, on synthetic or labelled trees.
+
+Default models are trained on synthetic trees (:func:`treeskel.synth.make_tree`) with seeds
+``seed * n_trees + i`` for ``i < n_trees``, which must stay below :data:`FIRST_EVALUATION_SEED`
+(1000): synthetic seeds from 1000 on are reserved for evaluation and benchmarks, so no benchmark
+tree is ever a training tree. Every training tree draws its own tilt (0-10 deg), hole rate
+(0.05-0.5), point count, and whether it has colour and ground, from the training seed.
+
+Users can train on their own clouds instead: PLY/LAS files with a per-point ``label`` field holding
+the codes of :mod:`treeskel.labels` (0 ground, 1 noise, 2 trunk, 3 minor, 10+k leading branch k).
+A role the clouds cannot teach (no ground points, no colour) is trained on synthetic trees, and the
+model's metadata says so.
+
+Rows per tree and role are capped (``rows_per_tree``) so training time does not grow with the point
+count; the same rows come out for the same inputs and seed.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numpy as np
+
+from treeskel import labels as L
+from treeskel.cloud import Cloud
+from treeskel.errors import ParameterError, TreeskelError
+from treeskel.params import PipelineParams
+
+FIRST_EVALUATION_SEED = 1000
+DEFAULT_TREES = 16
+
+
+def synthetic_tree(seed: int, points: tuple[int, int] = (150_000, 450_000)):
+    """The synthetic training (or evaluation) tree of ``seed``, with conditions drawn from the seed.
+
+    Returns ``(cloud, labels)``.
+    """
+    from treeskel.synth.params import SynthParams
+    from treeskel.synth.tree import make_tree
+
+    rng = np.random.default_rng(10_000 + seed)
+    sp = SynthParams(
+        seed=seed,
+        n_points=int(rng.integers(points[0], points[1] + 1)),
+        tilt_deg=float(rng.uniform(0, 10)),
+        hole_rate=float(rng.uniform(0.05, 0.5)),
+        colour=bool(rng.random() < 0.75),
+        ground=bool(rng.random() < 0.85),
+    )
+    tree = make_tree(sp)
+    return tree.cloud, tree.labels
+
+
+def _cap(rng: np.random.Generator, n: int, cap: int) -> np.ndarray:
+    return np.arange(n) if n <= cap else np.sort(rng.choice(n, cap, replace=False))
+
+
+def training_rows(
+    cloud: Cloud, truth: np.ndarray, params: PipelineParams, seed: int, rows_per_tree: int
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Feature rows and targets per role from one labelled cloud, as the pipeline would see them.
+
+    The ground rows come from the pipeline's own subsample, levelling and candidate band; the colour
+    rows from the points that are not ground; the branch rows from the points that are tree wood
+    (trunk, minor, leading, unassigned), with the trunk cylinder fitted to them. Target 1 is ground,
+    noise and major respectively.
+    """
+    from treeskel.stages import colour_noise, features, ground_filter
+    from treeskel.stages.cylinder import fit_trunk
+    from treeskel.stages.ground import apply_transform, fit_ground
+    from treeskel.stages.subsample import subsample
+
+    rng = np.random.default_rng(seed)
+    truth = np.asarray(truth)
+    sub = subsample(cloud.xyz, params.subsample)
+    lab = truth[sub.index]
+    plane = fit_ground(cloud.xyz[sub.index], params.ground, seed=params.seed)
+    xyz = apply_transform(plane.transform, cloud.xyz[sub.index])
+    rows: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    if plane.found and (lab == L.GROUND).any():
+        cand, X = ground_filter.band_features(xyz, params.ground_filter)
+        pick = _cap(rng, len(cand), rows_per_tree)
+        rows["ground"] = (X[pick], (lab[cand[pick]] == L.GROUND).astype(np.int8))
+    not_ground = np.flatnonzero(lab != L.GROUND)
+    if cloud.rgb is not None and (lab[not_ground] == L.NOISE).any():
+        X = colour_noise.features(xyz[not_ground], cloud.rgb[sub.index][not_ground])
+        pick = _cap(rng, len(not_ground), rows_per_tree)
+        rows["colour_noise"] = (X[pick], (lab[not_ground[pick]] == L.NOISE).astype(np.int8))
+    wood = np.flatnonzero(L.is_tree(lab))
+    if len(wood) and (lab[wood] == L.MINOR).any():
+        cyl = fit_trunk(xyz[wood], params.cylinder, seed=params.seed)
+        X = features.compute(xyz[wood], params.branches.radii, params.branches.feature_grids, cyl)
+        pick = _cap(rng, len(wood), rows_per_tree)
+        rows["branches"] = (X[pick], L.is_major(lab[wood[pick]]).astype(np.int8))
+    return rows
+
+
+def _forest(role: str, params: PipelineParams, seed: int, n_jobs: int):
+    from sklearn.ensemble import RandomForestClassifier
+
+    if role == "branches":
+        b = params.branches
+        return RandomForestClassifier(
+            n_estimators=b.n_estimators, max_depth=b.max_depth, min_samples_split=b.min_samples_split,
+            random_state=seed, n_jobs=n_jobs,
+        )
+    p = params.ground_filter if role == "ground" else params.colour_noise
+    return RandomForestClassifier(
+        n_estimators=p.n_estimators, max_depth=p.max_depth, min_samples_leaf=2, random_state=seed, n_jobs=n_jobs
+    )
+
+
+def _read_labelled(path: Path) -> tuple[Cloud, np.ndarray]:
+    from treeskel import io
+
+    cloud = io.read(path)
+    for key in ("label", "labels", "Label"):
+        if key in cloud.extra:
+            return cloud, np.asarray(cloud.extra[key]).astype(L.DTYPE)
+    raise ParameterError(f"{path} has no per-point 'label' field (codes of treeskel.labels) to train on")
+
+
+def train(
+    out_dir: Path | str,
+    n_trees: int = DEFAULT_TREES,
+    seed: int = 0,
+    from_clouds: Iterable[Path | str] | None = None,
+    params: PipelineParams | None = None,
+    rows_per_tree: int = 20_000,
+    tree_points: tuple[int, int] = (150_000, 450_000),
+    n_jobs: int = -1,
+    progress: Callable[[str], None] | None = None,
+) -> dict:
+    """Train the ground, colour-noise and branch forests and save them in ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+    n_trees : int
+        Synthetic training trees (ignored for roles the ``from_clouds`` teach).
+    seed : int
+        Seed of the forests and of the training-tree seeds.
+    from_clouds : paths, optional
+        Labelled clouds to train on instead of synthetic trees.
+    params : PipelineParams, optional
+        Forest sizes and feature settings (the paper's by default).
+    rows_per_tree : int
+        Cap on the rows each tree gives each role.
+    tree_points : (int, int)
+        Range the synthetic trees' point counts are drawn from.
+
+    Returns
+    -------
+    dict
+        Role to :class:`~treeskel.schema.ModelInfo`, plus ``"seconds"``.
+    """
+    from treeskel.modelstore import FORMAT_VERSION, ROLES, save
+    from treeskel.stages import colour_noise, features, ground_filter
+
+    params = params or PipelineParams()
+    say = progress or (lambda msg: None)
+    t0 = time.perf_counter()
+    rows: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {r: [] for r in ROLES}
+    sources: dict[str, str] = {}
+    for path in from_clouds or ():
+        cloud, truth = _read_labelled(Path(path))
+        for role, r in training_rows(cloud, truth, params, seed, rows_per_tree).items():
+            rows[role].append(r)
+            sources[role] = "user"
+        say(f"rows from {path}")
+    missing = [r for r in ROLES if not rows[r]]
+    seeds = [seed * n_trees + i for i in range(n_trees)]
+    if missing and seeds and max(seeds) >= FIRST_EVALUATION_SEED:
+        raise ParameterError(
+            f"training seeds reach {max(seeds)}; synthetic seeds from {FIRST_EVALUATION_SEED} on are for evaluation"
+        )
+    for s in seeds if missing else ():
+        cloud, truth = synthetic_tree(s, tree_points)
+        for role, r in training_rows(cloud, truth, params, seed + s, rows_per_tree).items():
+            if role in missing:
+                rows[role].append(r)
+                sources.setdefault(role, "synthetic")
+        say(f"rows from synthetic tree {s} ({len(cloud)} points)")
+    result: dict = {}
+    names = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
+             "branches": features.FEATURE_NAMES}  # fmt: skip
+    for role in ROLES:
+        if not rows[role]:
+            raise TreeskelError(f"no training rows for the {role} model (no tree had the classes it separates)")
+        X = np.concatenate([r[0] for r in rows[role]])
+        y = np.concatenate([r[1] for r in rows[role]])
+        if len(np.unique(y)) < 2:
+            raise TreeskelError(f"the {role} training rows hold only one class; add clouds that have both")
+        t = time.perf_counter()
+        model = _forest(role, params, seed, n_jobs).fit(X, y)
+        kind = "synth" if sources[role] == "synthetic" else "user"
+        version = f"{FORMAT_VERSION}.{features.FEATURES_VERSION}-{kind}{len(rows[role])}-s{seed}"
+        meta = {
+            "features_version": features.FEATURES_VERSION,
+            "training": {
+                "source": sources[role],
+                "trees": len(rows[role]),
+                "synthetic_seeds": seeds if sources[role] == "synthetic" else [],
+                "rows": int(len(y)),
+                "positive_share": float(y.mean()),
+                "seed": seed,
+                "forest": {k: v for k, v in model.get_params().items() if k in
+                           ("n_estimators", "max_depth", "min_samples_split", "min_samples_leaf")},
+                "fit_seconds": round(time.perf_counter() - t, 2),
+            },
+        }  # fmt: skip
+        result[role] = save(model, out_dir, role, version, names[role], meta)
+        say(f"{role}: {len(y)} rows, {time.perf_counter() - t:.1f} s")
+    result["seconds"] = time.perf_counter() - t0
+    return result
