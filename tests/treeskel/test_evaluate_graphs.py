@@ -260,3 +260,34 @@ def test_scores_do_not_change_under_a_rigid_motion(angles, shift, fork_offset):
         assert x.edges_length_weighted_pct == pytest.approx(y.edges_length_weighted_pct)
     assert after.skeleton.precision == pytest.approx(before.skeleton.precision, abs=1.0)
     assert after.trunk_diameter.error == pytest.approx(before.trunk_diameter.error, abs=1e-6)
+
+
+def hairy(graph: TreeGraph, every: int = 3, length: float = 0.02) -> TreeGraph:
+    """Add a short side spur (two nodes, forked at the end) at every ``every``-th branch node."""
+    b = Builder()
+    b.nodes, b.edges = list(graph.nodes), [(e.source, e.target) for e in graph.edges]
+    for n in list(graph.nodes)[1::every]:
+        tip = b.node(np.add(n.xyz, (0, length, 0)), lb=n.leading_branch)
+        b.edges.append((n.id, tip))
+        for dz in (-0.01, 0.01):
+            b.edges.append((tip, b.node(np.add(n.xyz, (0, length + 0.01, dz)), lb=n.leading_branch)))
+    return b.graph()
+
+
+def test_short_spurs_are_pruned_before_forks_are_counted(skeleton, reference):
+    comp = hairy(skeleton)
+    assert len(fork_graph(comp).nodes) > 3 * len(fork_graph(skeleton).nodes)
+    assert len(fork_graph(comp, spur_length=0.05).nodes) == len(fork_graph(skeleton).nodes)
+    s = verify_graph(comp, reference)
+    assert s.overall.nodes_true_pct == 100 and s.overall.edges_true_pct == 100
+    literal = verify_graph(comp, reference, EvalParams(spur_length=0))
+    assert literal.overall.edges_true_pct < 50
+
+
+def test_spur_pruning_keeps_real_branches_and_the_root():
+    line = line_graph([(0, 0, 0), (0, 0, 0.01), (0, 0, 0.02)])
+    assert len(fork_graph(line, spur_length=0.05).nodes) == 2  # a graph that is one short line stays
+    g = orchard_tree()
+    assert len(fork_graph(g, spur_length=0.05).nodes) == len(fork_graph(g).nodes)
+    assert len(fork_graph(g, spur_length=0.25).nodes) < len(fork_graph(g).nodes)  # 20 cm twigs go at 25 cm
+    assert g.root in {n.id for n in fork_graph(g, spur_length=10).nodes}

@@ -2,7 +2,12 @@
 
 Both graphs are first reduced to their *fork graphs*: every node with exactly two connections is
 removed and its two edges are joined, so what is left are the root, the forks and the tips, joined
-by *chains* (the polylines of the removed nodes).
+by *chains* (the polylines of the removed nodes). Before that, side subtrees that reach less than
+``spur_length`` (default: 50 mm, the node tolerance) beyond their fork are removed (the
+farthest-reaching child of a node always stays, so branch ends keep their tips): a cluster graph
+grows many side spurs one or two clusters long, and a spur that short is below the evaluation's
+resolution, not a branch fork (the paper reduces the graph so "that there were only
+branch fork points in the graph"). ``spur_length=0`` is the paper's literal procedure.
 
 Node verification
     A reference node is true when a computed fork-graph node lies within ``node_tolerance`` with
@@ -78,10 +83,65 @@ class ForkGraph:
         return {self.chains[c].b if self.chains[c].a == i else self.chains[c].a for c in self.incident[i]}
 
 
-def fork_graph(graph: TreeGraph, *, contract: bool = True) -> ForkGraph:
+def _prune_spurs(adj: list[set[int]], xyz: np.ndarray, root: int | None, spur_length: float) -> np.ndarray:
+    """Remove side subtrees that reach less than ``spur_length`` beyond their fork.
+
+    The graph is rooted at ``root`` (breadth-first); a child subtree's *reach* is the edge to it
+    plus its longest path down. At each node, every child subtree reaching less than
+    ``spur_length`` is removed, except the farthest-reaching child when all are short (that is the
+    end of a branch, whose tip stays). Spurs on spurs go with their spur, and since the
+    farthest-reaching child always stays, no real branch is shortened. Subtrees that touch a
+    cycle, and parts the root does not reach, are left alone. Returns the mask of removed nodes;
+    ``adj`` is updated in place.
+    """
+    n = len(adj)
+    dead = np.zeros(n, dtype=bool)
+    if root is None or n == 0:
+        return dead
+    parent = np.full(n, -1, dtype=np.int64)
+    order, seen = [root], {root}
+    cyclic = np.zeros(n, dtype=bool)
+    for v in order:  # grows while iterating: breadth-first
+        for w in adj[v]:
+            if w not in seen:
+                seen.add(w)
+                parent[w] = v
+                order.append(w)
+            elif w != parent[v]:
+                cyclic[v] = cyclic[w] = True
+    children: list[list[int]] = [[] for _ in range(n)]
+    for v in order[1:]:
+        children[parent[v]].append(v)
+    height = np.zeros(n)
+    for v in reversed(order):  # bottom-up: longest path down, and whether a cycle touches the subtree
+        for c in children[v]:
+            height[v] = max(height[v], float(np.linalg.norm(xyz[c] - xyz[v])) + height[c])
+            cyclic[v] |= cyclic[c]
+    for v in order:
+        if dead[v] or len(children[v]) < 1:
+            continue
+        reach = [(float(np.linalg.norm(xyz[c] - xyz[v])) + height[c], c) for c in children[v]]
+        far = max(reach)[1]
+        for r, c in reach:
+            if r < spur_length and c != far and not cyclic[c]:
+                stack = [c]
+                while stack:
+                    u = stack.pop()
+                    dead[u] = True
+                    stack.extend(children[u])
+    for v in np.flatnonzero(dead):
+        for w in adj[v]:
+            adj[w].discard(v)
+        adj[v].clear()
+    return dead
+
+
+def fork_graph(graph: TreeGraph, *, contract: bool = True, spur_length: float = 0.0) -> ForkGraph:
     """Reduce a graph to its fork graph: remove every degree-2 node (the root is always kept).
 
-    With ``contract=False`` every node is kept and each edge is its own chain. Duplicate edges and
+    With ``spur_length > 0``, side subtrees reaching less than that beyond their fork are removed
+    first (see :func:`_prune_spurs`), so side spurs too short to verify do not count as forks. With
+    ``contract=False`` every node is kept and each edge is its own chain. Duplicate edges and
     self-loops are ignored; a closed ring of degree-2 nodes with no fork is dropped.
     """
     nodes = list(graph.nodes)
@@ -89,12 +149,15 @@ def fork_graph(graph: TreeGraph, *, contract: bool = True) -> ForkGraph:
     index = {node.id: i for i, node in enumerate(nodes)}
     xyz = np.array([node.xyz for node in nodes], dtype=np.float64).reshape(n, 3)
     pairs = {tuple(sorted((index[e.source], index[e.target]))) for e in graph.edges if e.source != e.target}
-    adj: list[list[int]] = [[] for _ in range(n)]
-    for a, b in sorted(pairs):
-        adj[a].append(b)
-        adj[b].append(a)
+    adj_sets: list[set[int]] = [set() for _ in range(n)]
+    for a, b in pairs:
+        adj_sets[a].add(b)
+        adj_sets[b].add(a)
     root = index.get(graph.root)
+    dead = _prune_spurs(adj_sets, xyz, root, spur_length) if spur_length > 0 else np.zeros(n, dtype=bool)
+    adj = [sorted(a) for a in adj_sets]
     keep = np.array([len(a) != 2 for a in adj], dtype=bool) if contract else np.ones(n, bool)
+    keep &= ~dead
     if root is not None:
         keep[root] = True
     new_of_old = -np.ones(n, dtype=np.int64)
@@ -142,7 +205,7 @@ def fork_graph(graph: TreeGraph, *, contract: bool = True) -> ForkGraph:
     return fg
 
 
-def reduce_to_forks(graph: TreeGraph) -> TreeGraph:
+def reduce_to_forks(graph: TreeGraph, *, spur_length: float = 0.0) -> TreeGraph:
     """The graph with every degree-2 node removed, as a :class:`TreeGraph` (the paper's fork graph).
 
     Edges point away from the root and carry the length of the joined chain; leading branches keep
@@ -158,7 +221,7 @@ def reduce_to_forks(graph: TreeGraph) -> TreeGraph:
     >>> [n.id for n in f.nodes], [(e.source, e.target, e.length) for e in f.edges]
     ([0, 3], [(0, 3, 3.0)])
     """
-    fg = fork_graph(graph)
+    fg = fork_graph(graph, spur_length=spur_length)
     ids = [node.id for node in fg.nodes]
     edges = []
     for ch in fg.chains:
@@ -265,8 +328,8 @@ def verify_graph(computed: TreeGraph, reference: TreeGraph, params: EvalParams |
     (100.0, 100.0)
     """
     params = params or EvalParams()
-    comp = fork_graph(computed)
-    ref = fork_graph(reference, contract=params.contract_reference)
+    comp = fork_graph(computed, spur_length=params.spur_length)
+    ref = fork_graph(reference, contract=params.contract_reference, spur_length=params.spur_length)
     match = match_nodes(ref, comp, params)
     comp_edges = {frozenset((ch.a, ch.b)) for ch in comp.chains}
 

@@ -33,6 +33,16 @@ class EvalParams(BaseModel):
             "50 mm offset on a 10 cm edge still agrees while a connection towards another branch does not)."
         ),
     )
+    spur_length: float = Field(
+        0.05,
+        ge=0,
+        le=1,
+        description=(
+            "Tips whose chain to their fork is shorter than this are pruned (repeatedly) from both graphs before "
+            "forks are counted, m; 0 turns it off (the paper's literal procedure). Default: the node tolerance, "
+            "as a side spur that short cannot be verified."
+        ),
+    )
     contract_reference: bool = Field(
         True,
         description="Also remove degree-2 nodes from the reference, so hand-made bend points are not scored as forks.",
