@@ -122,6 +122,7 @@ def bad_inputs(files):
         (("evaluate", sk, ref, "--labels", str(t / "x.npy"), "--truth-labels", str(files["truth"])), "labels file not found"),
         (("evaluate", sk, ref, "--labels", str(t / "notjson.json"), "--truth-labels", str(files["truth"])), "labels"),
         (("evaluate", sk, ref, "--tolerance", "-1"), "--tolerance"),
+        (("evaluate", sk, ref, "--spur-length", "5"), "--spur-length"),
         (("evaluate", sk, ref, "--json", str(t / "no" / "dir" / "x.json")), "cannot write"),
     ]
 

@@ -291,3 +291,23 @@ def test_spur_pruning_keeps_real_branches_and_the_root():
     assert len(fork_graph(g, spur_length=0.05).nodes) == len(fork_graph(g).nodes)
     assert len(fork_graph(g, spur_length=0.25).nodes) < len(fork_graph(g).nodes)  # 20 cm twigs go at 25 cm
     assert g.root in {n.id for n in fork_graph(g, spur_length=10).nodes}
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    spots=st.lists(st.integers(0, 10_000), min_size=1, max_size=15),
+    lengths=st.lists(st.floats(0.005, 0.04), min_size=15, max_size=15),
+    seed=st.integers(0, 1000),
+)
+def test_spurs_shorter_than_the_tolerance_never_change_the_truth_score(spots, lengths, seed):
+    sk = orchard_tree()
+    ref = reduce_to_forks(sk)
+    rng = np.random.default_rng(seed)
+    b = Builder()
+    b.nodes, b.edges = list(sk.nodes), [(e.source, e.target) for e in sk.edges]
+    for spot, length in zip(spots, lengths, strict=False):
+        at = sk.nodes[spot % len(sk.nodes)]
+        d = rng.normal(size=3)
+        b.edges.append((at.id, b.node(np.add(at.xyz, length * d / np.linalg.norm(d)), lb=at.leading_branch)))
+    s = verify_graph(b.graph(), ref)
+    assert s.overall.nodes_true_pct == 100 and s.overall.edges_true_pct == 100

@@ -61,6 +61,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="node matching distance in metres (default: 0.05, the paper's 50 mm)",
     )
     p.add_argument(
+        "--spur-length", type=float, default=0.05, metavar="METRES",
+        help="side spurs reaching less than this beyond their fork are pruned before forks are counted "
+        "(default: 0.05; 0 keeps every fork, the paper's literal procedure)",
+    )
+    p.add_argument(
         "--population", choices=("union", "truth", "predicted", "both"), default="union",
         help="points scored for point assignment: major in truth or prediction (default), truth only, "
         "prediction only (the paper's case), or both",
@@ -76,9 +81,11 @@ def run(args: argparse.Namespace) -> int:
     if (args.labels is None) != (args.truth_labels is None):
         raise ReferenceFormatError("--labels and --truth-labels go together: give both or neither")
     try:
-        params = EvalParams(node_tolerance=args.tolerance, point_population=args.population)
+        params = EvalParams(node_tolerance=args.tolerance, spur_length=args.spur_length, point_population=args.population)
     except ValidationError as err:
-        raise ReferenceFormatError(f"--tolerance: {err.errors()[0]['msg']}") from None
+        first = err.errors()[0]
+        option = {"node_tolerance": "--tolerance", "spur_length": "--spur-length"}.get(str(first["loc"][0]), "option")
+        raise ReferenceFormatError(f"{option}: {first['msg']}") from None
     computed = load_graph(args.graph, "graph")
     reference = load_graph(args.reference, "reference")
     skeleton = load_graph(args.skeleton_reference, "skeleton reference") if args.skeleton_reference else None
