@@ -128,7 +128,7 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
     cap = p.season_cap_share * ctx.crown_volume
     used = 0.0
     candidates = []
-    for rank, (prio, sid, lat, p_lev, d_lev, diameter, rules) in enumerate(scored, start=1):
+    for rank, (prio, sid, _lat, p_lev, d_lev, diameter, rules) in enumerate(scored, start=1):
         volume = ctx.removed_volume(sid)
         selected = used + volume <= cap + 1e-12
         if selected:

@@ -1,0 +1,236 @@
+"""Pruning rules on hand-made trees: each rule fires on its case and not on a control; cuts, cap, profiles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from treeskel.errors import ParameterError, TreeskelError
+from treeskel.params import PRUNING_PROFILES, PRUNING_RULES, PipelineParams, PruningParams
+from treeskel.pruning import find_candidates, priority
+from treeskel.pruning.examples import TreeBuilder, scaffold_tree, sprout_tree, unit_direction
+from treeskel.schema import Edge, Node, PruningReport, RuleHit, TreeGraph
+
+
+def _tree_with(add, n_scaffolds=3):
+    """A scaffold tree plus whatever ``add(builder, scaffolds)`` grows; returns (graph, added node ids)."""
+    b, sc = scaffold_tree(n=n_scaffolds)
+    added = add(b, sc)
+    return b.graph(), added
+
+
+def _fired(graph, only=None, **over):
+    params = PruningParams(rules=(only,) if only else None, **over)
+    report = find_candidates(graph, params)
+    return report, {h.rule for c in report.candidates for h in c.rules}
+
+
+def _candidate_on(report, node_ids):
+    first = set(node_ids)
+    return [c for c in report.candidates if first & set(c.removed_nodes)]
+
+
+CASES = {
+    # rule: (defect grown on scaffold 0, a control that must not fire that rule)
+    "water_sprout": (
+        lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=85, azimuth=0, length=1.0, r0=0.012, r1=0.008),
+        lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=55, azimuth=30, length=1.0, r0=0.012, r1=0.008),
+    ),
+    "competing": (
+        lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=40, azimuth=40, length=1.2, r0=0.03, r1=0.015),
+        lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=40, azimuth=40, length=1.2, r0=0.013, r1=0.01),
+    ),
+    "codominant": (
+        lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=45, azimuth=20, length=1.2, r0=0.036, r1=0.02),
+        lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=45, azimuth=20, length=1.2, r0=0.02, r1=0.012),
+    ),
+    "inward": (
+        lambda b, sc: b.branch(b.along(sc[0], 1.8), elevation=10, azimuth=180, length=0.7, r0=0.013, r1=0.01),
+        lambda b, sc: b.branch(b.along(sc[0], 1.8), elevation=10, azimuth=80, length=0.7, r0=0.013, r1=0.01),
+    ),
+    "narrow_crotch": (
+        lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=45, azimuth=8, length=1.0, r0=0.03, r1=0.015),
+        lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=45, azimuth=70, length=1.0, r0=0.03, r1=0.015),
+    ),
+    "hanger": (
+        lambda b, sc: b.branch(b.along(sc[0], 1.5), elevation=-50, azimuth=20, length=0.7, r0=0.013, r1=0.01),
+        lambda b, sc: b.branch(b.along(sc[0], 1.5), elevation=-10, azimuth=20, length=0.7, r0=0.013, r1=0.01),
+    ),
+}
+
+
+@pytest.mark.parametrize("rule", sorted(CASES))
+def test_rule_fires_on_its_case_and_not_on_control(rule):
+    grow, control = CASES[rule]
+    g, added = _tree_with(grow)
+    report, fired = _fired(g, rule)
+    assert rule in fired
+    hits = _candidate_on(report, added)
+    assert len(hits) == 1 and hits[0].rules[0].rule == rule
+    g0, _ = _tree_with(control)
+    _, fired0 = _fired(g0, rule)
+    assert rule not in fired0
+    # the plain scaffold tree is clean under every rule
+    g1, _ = _tree_with(lambda b, sc: [])
+    assert find_candidates(g1).candidates == []
+
+
+def _crossing_tree(clearance):
+    def add(b, sc):
+        # a lateral from scaffold 0 (azimuth 0) toward scaffold 1 (azimuth 120), ending beside its axis
+        start = b.along(sc[0], 0.9)
+        target_node = b.along(sc[1], 1.1)
+        r_target = b.nodes[target_node].radius
+        r_lat = 0.012
+        end = b.pos[target_node] + np.array([0, 0, r_target + r_lat + clearance])
+        v = end - b.pos[start]
+        length = float(np.linalg.norm(v)) + 0.15  # reaches a little past the scaffold
+        el = float(np.degrees(np.arcsin(v[2] / np.linalg.norm(v))))
+        az = float(np.degrees(np.arctan2(v[1], v[0])))
+        return b.branch(start, elevation=el, azimuth=az, length=length, r0=r_lat, r1=0.01)
+    return _tree_with(add)
+
+
+def test_crossing_fires_on_touching_branches_only():
+    g, added = _crossing_tree(0.005)
+    report, fired = _fired(g, "crossing")
+    hits = _candidate_on(report, added)
+    assert "crossing" in fired and len(hits) == 1
+    assert hits[0].rules[0].measured < 0.03  # clearance below the gap
+    g0, _ = _crossing_tree(0.15)
+    _, fired0 = _fired(g0, "crossing")
+    assert "crossing" not in fired0
+
+
+def test_crowded_fires_on_close_same_side_laterals():
+    def close(b, sc):
+        b.branch(b.along(sc[0], 1.0), elevation=50, azimuth=40, length=0.8, r0=0.016, r1=0.01)
+        return b.branch(b.along(sc[0], 1.1), elevation=50, azimuth=50, length=0.8, r0=0.014, r1=0.01)
+
+    def apart(b, sc):
+        b.branch(b.along(sc[0], 0.6), elevation=50, azimuth=40, length=0.8, r0=0.016, r1=0.01)
+        return b.branch(b.along(sc[0], 1.3), elevation=50, azimuth=50, length=0.8, r0=0.014, r1=0.01)
+
+    g, thinner = _tree_with(close)
+    report, fired = _fired(g, "crowded")
+    assert "crowded" in fired
+    (c,) = report.candidates
+    assert thinner[0] in c.removed_nodes  # the thinner of the two goes
+    _, fired0 = _fired(_tree_with(apart)[0], "crowded")
+    assert "crowded" not in fired0
+
+
+def test_cut_is_at_the_collar_in_the_input_frame():
+    b, sc = scaffold_tree()
+    junction = b.along(sc[0], 1.0)
+    sprout = b.branch(junction, elevation=88, azimuth=0, length=1.0, r0=0.012, r1=0.008)
+    transform = np.eye(4)
+    a = np.radians(5)
+    transform[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+    transform[:3, 3] = (-500000.0, -5400000.0, -300.0)
+    g = b.graph(transform=transform)
+    (c,) = find_candidates(g).candidates
+    inv = np.linalg.inv(transform)
+    junction_input = inv[:3, :3] @ b.pos[junction] + inv[:3, 3]
+    r_parent = b.nodes[junction].radius
+    # the sprout leaves the scaffold at r / sin(angle) along its axis; the cut is 2 cm beyond
+    angle = np.radians(88 - 30)
+    expected = junction_input + (inv[:3, :3] @ unit_direction(88, 0)) * (r_parent / np.sin(angle) + 0.02)
+    assert np.linalg.norm(np.array(c.cut_xyz) - expected) < 0.01
+    assert sorted(c.removed_nodes) == sorted(sprout)
+    assert abs(c.diameter_at_cut - 0.024) < 0.002
+    length = 1.0
+    assert 0.5 * np.pi * 0.008**2 * length < c.removed_volume < np.pi * 0.012**2 * length * 1.1
+    assert np.isclose(np.linalg.norm(c.cut_normal), 1.0)
+
+
+def _busy_tree():
+    def add(b, sc):
+        b.branch(b.along(sc[0], 1.0), elevation=85, azimuth=0, length=1.0, r0=0.012, r1=0.008)
+        b.branch(b.along(sc[1], 1.5), elevation=-50, azimuth=120, length=0.7, r0=0.013, r1=0.01)
+        b.branch(b.along(sc[2], 1.8), elevation=10, azimuth=60, length=0.7, r0=0.013, r1=0.01)
+        b.branch(b.along(sc[1], 0.8), elevation=45, azimuth=125, length=1.5, r0=0.032, r1=0.015)
+        return []
+    return _tree_with(add)[0]
+
+
+def test_priority_order_and_season_cap():
+    g = _busy_tree()
+    full = find_candidates(g, PruningParams(season_cap_share=1.0))
+    assert len(full.candidates) == 4 and all(c.selected for c in full.candidates)
+    prios = [c.priority for c in full.candidates]
+    assert prios == sorted(prios, reverse=True) and [c.id for c in full.candidates] == [1, 2, 3, 4]
+    assert full.candidates[0].rules[0].rule == "competing"  # structural faults first
+    vols = [c.removed_volume for c in full.candidates]
+    share = (vols[1] + vols[2] + vols[3] + 1e-9) / full.crown_volume
+    capped = find_candidates(g, PruningParams(season_cap_share=share))
+    sel = [c.selected for c in capped.candidates]
+    assert sel == [False, True, True, True]  # the big competitor does not fit; the rest does
+    assert capped.selected_volume <= share * capped.crown_volume + 1e-12
+    assert any("deferred" in w for w in capped.warnings)
+    none = find_candidates(g, PruningParams(season_cap_share=0.0))
+    assert not any(c.selected for c in none.candidates) and none.selected_volume == 0
+
+
+def test_deterministic_and_serialisable():
+    g = _busy_tree()
+    a, b = find_candidates(g), find_candidates(g)
+    assert a.model_dump() == b.model_dump()
+    assert PruningReport.model_validate_json(a.model_dump_json()) == a
+
+
+def test_nested_cut_is_dropped_for_the_outer_one():
+    def add(b, sc):
+        inward = b.branch(b.along(sc[0], 1.8), elevation=10, azimuth=180, length=0.8, r0=0.014, r1=0.01)
+        b.branch(b.along(inward, 0.5), elevation=85, azimuth=180, length=0.5, r0=0.0105, r1=0.01)
+        return inward
+    g, inward = _tree_with(add)
+    report = find_candidates(g, PruningParams(sprout_max_ratio=2.0, sprout_min_rise_deg=0))
+    (c,) = report.candidates
+    assert inward[0] in c.removed_nodes
+
+
+def test_profiles_and_overrides_validate():
+    assert PruningParams().profile == "meadow_high_stem"
+    cl = PruningParams(profile="central_leader")
+    assert cl.competing_min_order == 1 and PruningParams().competing_min_order == 2
+    assert PruningParams(profile="central_leader", crossing_gap=0.05).crossing_gap == 0.05
+    assert set(PRUNING_PROFILES["meadow_high_stem"]) == set(PRUNING_PROFILES["central_leader"])
+    assert PruningParams().rules == PRUNING_RULES
+    assert PipelineParams.model_validate({"pruning": {"profile": "central_leader"}}).pruning.max_cut_diameter == 0.06
+    for bad in ({"profile": "espalier"}, {"crossing_gp": 0.1}, {"season_cap_share": 1.5}, {"rules": ["pruning"]},
+                {"weights": {"nonsense": 1}}, {"weights": {"hanger": -1}}, {"crossing_gap": -0.01}):
+        with pytest.raises(ValidationError):
+            PruningParams.model_validate(bad)
+    with pytest.raises(ParameterError):
+        find_candidates(sprout_tree(), {"profile": "espalier"})
+    # every field has a description
+    assert all(f.description for name, f in PruningParams.model_fields.items())
+
+
+def test_central_leader_profile_flags_a_rival_leader():
+    b = TreeBuilder()
+    t = b.trunk(height=1.0, radius=0.1)
+    b.branch(t[-1], elevation=85, azimuth=0, length=2.0, r0=0.08, r1=0.03, leading=1)   # the leader
+    b.branch(t[-1], elevation=60, azimuth=180, length=1.5, r0=0.07, r1=0.03, leading=2)  # a rival
+    g = b.graph()
+    meadow = {h.rule for c in find_candidates(g).candidates for h in c.rules}
+    leader = find_candidates(g, PruningParams(profile="central_leader", max_cut_diameter=0.2))
+    assert "competing" not in meadow
+    assert [h.rule for h in leader.candidates[0].rules][:1] == ["competing"]
+
+
+def test_thick_cut_is_left_with_a_warning():
+    g, _ = _tree_with(CASES["competing"][0])
+    report = find_candidates(g, PruningParams(max_cut_diameter=0.02))
+    assert report.candidates == [] and any("thicker" in w for w in report.warnings)
+
+
+def test_priority_helper_and_missing_geometry():
+    h = RuleHit(rule="crossing", measured=0.0, threshold=0.03, comparison="<", unit="m")
+    assert priority([h], {"crossing": 2.5}) == pytest.approx(2.5 * 1.6)
+    g = TreeGraph(root=0, nodes=[Node(id=0, xyz=(0, 0, 0), kind="trunk"), Node(id=1, xyz=(0, 0, 1), kind="trunk")],
+                  edges=[Edge(source=0, target=1, length=1)])
+    with pytest.raises(TreeskelError):
+        find_candidates(g)
