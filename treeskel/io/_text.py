@@ -25,14 +25,17 @@ def split_tokens(line: bytes) -> list[bytes]:
     return line.translate(_TO_SPACE).split()
 
 
-def _parse_block(lines: list[bytes], ncols: int, name: str, first_line: int) -> np.ndarray:
-    data = b" ".join(lines).translate(_TO_SPACE)
+def _parse_all(data: bytes) -> np.ndarray | None:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            values = np.fromstring(data, dtype=np.float64, sep=" ")
+            return np.fromstring(data.translate(_TO_SPACE), dtype=np.float64, sep=" ")
     except (ValueError, DeprecationWarning):
-        values = None
+        return None
+
+
+def _parse_block(lines: list[bytes], ncols: int, name: str, first_line: int) -> np.ndarray:
+    values = _parse_all(b" ".join(lines))
     if values is None or values.size != len(lines) * ncols:
         for i, line in enumerate(lines):
             tokens = split_tokens(line)
@@ -80,6 +83,19 @@ def iter_rows(
             block, tail = tail, b""
             if not block:
                 return
+        n_lines = block.count(b"\n") + (0 if block.endswith(b"\n") else 1)
+        if not skip and (remaining is None or remaining >= n_lines):
+            # Fast path: one parse of the whole block; blank lines, comments and bad rows make the
+            # count disagree and fall through to the line-by-line path below.
+            values = _parse_all(block)
+            if values is not None and values.size == n_lines * ncols:
+                line_no += n_lines
+                if remaining is not None:
+                    remaining -= n_lines
+                yield values.reshape(n_lines, ncols)
+                if not chunk:
+                    return
+                continue
         raw_lines = block.split(b"\n")
         if block.endswith(b"\n"):
             raw_lines.pop()
