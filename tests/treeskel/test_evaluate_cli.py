@@ -73,6 +73,9 @@ def test_scores_printed_beside_the_paper_and_written_as_json(run, files):
     assert code == 0 and err == ""
     assert "81.03 %" in out and "95.19 %" in out and "LB 3" in out
     report = json.loads(out_json.read_text())
+    from treeskel.evaluate import EvaluationReport
+
+    assert EvaluationReport.model_validate(report).model_dump(mode="json") == report  # the JSON round-trips
     assert report["graph"]["overall"]["nodes_true_pct"] == 100
     assert report["points"]["overall_accuracy"] == pytest.approx(100 * (1 - 10 / 200))
     assert report["points"]["leading_branch_map"] == {"1": 1, "4": 2, "3": 3}
