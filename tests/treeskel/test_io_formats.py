@@ -32,7 +32,9 @@ def test_ply_crlf_header_trailing_space_and_odd_property_order(tmp_path):
 
 
 def test_ply_big_endian_double_with_uint16_colour_and_alpha(tmp_path):
-    rec = np.zeros(3, dtype=[("x", ">f8"), ("y", ">f8"), ("z", ">f8"), ("r", ">u2"), ("g", ">u2"), ("b", ">u2"), ("a", ">u2")])
+    rec = np.zeros(
+        3, dtype=[("x", ">f8"), ("y", ">f8"), ("z", ">f8"), ("r", ">u2"), ("g", ">u2"), ("b", ">u2"), ("a", ">u2")]
+    )
     for i, k in enumerate("xyz"):
         rec[k] = PTS[:, i]
     rec["r"], rec["g"], rec["b"], rec["a"] = [65535, 0, 257], [0, 65535, 514], [0, 0, 771], 65535
@@ -56,7 +58,12 @@ def test_ply_faces_before_vertices_are_skipped(tmp_path):
 def test_ply_ascii_with_diffuse_colour_intensity_and_faces(tmp_path):
     lines = ["element vertex 3", *[f"property float {k}" for k in "xyz"]]
     lines += ["property uchar diffuse_red", "property uchar diffuse_green", "property uchar diffuse_blue"]
-    lines += ["property float scalar_Intensity", "property int label", "element face 1", "property list uchar int vertex_indices"]
+    lines += [
+        "property float scalar_Intensity",
+        "property int label",
+        "element face 1",
+        "property list uchar int vertex_indices",
+    ]
     body = b"1.5 -2.25 3 10 20 30 0.5 7\n4 5 6.125 40 50 60 1 8\n\n7 8.5 9 70 80 90 2 9\n3 0 1 2\n"
     cloud = io.read(_ply(tmp_path / "a.ply", lines, body, "ascii"))
     np.testing.assert_array_equal(cloud.xyz, PTS)
@@ -67,7 +74,9 @@ def test_ply_ascii_with_diffuse_colour_intensity_and_faces(tmp_path):
 
 
 def test_ply_float_colour_in_unit_range(tmp_path):
-    rec = np.zeros(2, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "<f4"), ("green", "<f4"), ("blue", "<f4")])
+    rec = np.zeros(
+        2, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "<f4"), ("green", "<f4"), ("blue", "<f4")]
+    )
     rec["red"] = [1.0, 0.5]
     lines = ["element vertex 2", *[f"property float {k}" for k in ("x", "y", "z", "red", "green", "blue")]]
     cloud = io.read(_ply(tmp_path / "f.ply", lines, rec.tobytes()))
@@ -88,8 +97,16 @@ def test_ply_bool_property_is_one_byte(tmp_path):
         (b"1.5 -2.25 3\n4 5 6.125\n7 8.5 9\n", None, {}),
         (b"x,y,z\r\n1.5,-2.25,3\r\n4,5,6.125\r\n7,8.5,9\r\n", None, {}),
         (b'"x" "y" "z"\n1.5 -2.25 3\n4 5 6.125\n\n7 8.5 9', None, {}),
-        (b"X\tY\tZ\tRed\tGreen\tBlue\n1.5\t-2.25\t3\t1\t2\t3\n4\t5\t6.125\t4\t5\t6\n7\t8.5\t9\t7\t8\t9\n", [1, 4, 7], {}),
-        (b"//X,Y,Z,R,G,B,Scalar\n1.5,-2.25,3,1,2,3,0.5\n4,5,6.125,4,5,6,1\n7,8.5,9,7,8,9,2\n", [1, 4, 7], {"Scalar": [0.5, 1, 2]}),
+        (
+            b"X\tY\tZ\tRed\tGreen\tBlue\n1.5\t-2.25\t3\t1\t2\t3\n4\t5\t6.125\t4\t5\t6\n7\t8.5\t9\t7\t8\t9\n",
+            [1, 4, 7],
+            {},
+        ),
+        (
+            b"//X,Y,Z,R,G,B,Scalar\n1.5,-2.25,3,1,2,3,0.5\n4,5,6.125,4,5,6,1\n7,8.5,9,7,8,9,2\n",
+            [1, 4, 7],
+            {"Scalar": [0.5, 1, 2]},
+        ),
         (b"# scan export\n1.5 -2.25 3 10 20 30\n4 5 6.125 40 50 60\n# note\n7 8.5 9 70 80 90\n", [10, 40, 70], {}),
         (b"1.5 -2.25 3 257 0 0 5\n4 5 6.125 514 0 0 6\n7 8.5 9 65535 0 0 7\n", [1, 2, 255], {"col7": [5, 6, 7]}),
         (b"1.5 -2.25 3 0.1\n4 5 6.125 0.2\n7 8.5 9 0.3\n", None, {"col4": [0.1, 0.2, 0.3]}),

@@ -47,16 +47,39 @@ def test_missing_file_and_directory(tmp_path):
     [
         (b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\n", "no end_header"),
         (b"ply\nformat ascii 1.0\nend_header\n", "no points"),
-        (b"ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n", "no points"),
-        (b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n", "claims 2 vertices"),
-        (b"ply\nformat binary_big_endian 1.0\nelement vertex 99999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n", "claims 99,999,999,999 vertices"),
-        (b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty quux z\nend_header\n" + bytes(12), "unknown PLY type 'quux'"),
+        (
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+            "no points",
+        ),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+            "claims 2 vertices",
+        ),
+        (
+            b"ply\nformat binary_big_endian 1.0\nelement vertex 99999999999\nproperty float x\nproperty float y\nproperty float z\nend_header\n",
+            "claims 99,999,999,999 vertices",
+        ),
+        (
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty float x\nproperty float y\nproperty quux z\nend_header\n"
+            + bytes(12),
+            "unknown PLY type 'quux'",
+        ),
         (b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n", "no 'z'"),
-        (b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty list uchar float x\nproperty float y\nproperty float z\nend_header\n" + bytes(20), "list property"),
+        (
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 1\nproperty list uchar float x\nproperty float y\nproperty float z\nend_header\n"
+            + bytes(20),
+            "list property",
+        ),
         (b"ply\nformat xml 1.0\nelement vertex 1\nend_header\n", "unknown PLY format"),
         (b"ply\nformat ascii 1.0\nelement vertex -1\nend_header\n", "bad PLY element"),
-        (b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n4 5 x\n", "not numeric"),
-        (b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n1.000 2.000 3.000\n4.000 5.000 6.000\n", "truncated"),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n1 2 3\n4 5 x\n",
+            "not numeric",
+        ),
+        (
+            b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nend_header\n1.000 2.000 3.000\n4.000 5.000 6.000\n",
+            "truncated",
+        ),
     ],
 )
 def test_broken_ply(tmp_path, text, match):
@@ -235,7 +258,13 @@ def _seed_files(tmp_dir) -> dict[str, bytes]:
     if not _SEEDS:
         cloud = _cloud(40)
         fields = {"label": np.arange(40, dtype=np.int32)}
-        for name, kw in [("a.ply", {}), ("b.ply", {"encoding": "ascii"}), ("c.ply", {"encoding": "binary_big_endian"}), ("d.las", {}), ("e.laz", {})]:
+        for name, kw in [
+            ("a.ply", {}),
+            ("b.ply", {"encoding": "ascii"}),
+            ("c.ply", {"encoding": "binary_big_endian"}),
+            ("d.las", {}),
+            ("e.laz", {}),
+        ]:
             io.write(cloud, tmp_dir / name, fields=fields, **kw)
             _SEEDS[name] = (tmp_dir / name).read_bytes()
         np.savetxt(tmp_dir / "f.xyz", cloud.xyz, header="x y z", comments="")

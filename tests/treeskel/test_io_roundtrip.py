@@ -115,7 +115,9 @@ def test_write_refuses_bad_fields(tmp_path):
     with pytest.raises(CloudWriteError, match="shape"):
         io.write(cloud, tmp_path / "a.ply", fields={"label": np.zeros(2)})
     with pytest.raises(CloudWriteError, match="clashes"):
-        io.write(cloud, tmp_path / "a.las", fields={"classification": np.zeros(3, np.uint8)})
+        io.write(cloud, tmp_path / "a.las", fields={"X": np.zeros(3, np.uint8)})
+    with pytest.raises(CloudWriteError, match="clashes"):
+        io.write(cloud, tmp_path / "a.ply", fields={"red": np.zeros(3, np.uint8)})
     with pytest.raises(CloudWriteError, match="type"):
         io.write(cloud, tmp_path / "a.ply", fields={"name": np.array(["a", "b", "c"])})
     with pytest.raises(CloudWriteError, match="format"):
@@ -129,3 +131,22 @@ def test_las_writer_widens_scale_for_huge_extents(tmp_path):
     io.write(cloud, tmp_path / "wide.las")
     back = io.read(tmp_path / "wide.las")
     assert np.abs(back.xyz - cloud.xyz).max() <= 0.5e-3
+
+
+def test_las_fields_named_like_standard_dimensions(tmp_path):
+    # e.g. a PDAL-written PLY carries classification, gps_time and return_number as vertex properties
+    n = 4
+    extra = {
+        "classification": np.array([2, 2, 5, 0], np.uint8),
+        "gps_time": np.arange(n) * 1.5,
+        "return_number": np.arange(n),
+        "Classification": np.full(n, 300),
+        "a_very_long_field_name_beyond_the_las_limit": np.ones(n),
+    }
+    io.write(Cloud(np.zeros((n, 3)), extra=extra), tmp_path / "s.las")
+    back = io.read(tmp_path / "s.las")
+    np.testing.assert_array_equal(back.extra["classification"], extra["classification"])
+    np.testing.assert_array_equal(back.extra["return_number_extra"], np.arange(n))
+    np.testing.assert_array_equal(back.extra["Classification_extra"], np.full(n, 300))
+    assert "a_very_long_field_name_beyond_th" in back.extra
+    assert "gps_time" not in back.extra  # stored in the standard dimension, which the reader does not return

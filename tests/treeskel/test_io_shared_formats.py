@@ -188,6 +188,7 @@ def test_known_hostile_list_matches_files(shared_data):
 
 # --- tree clouds: every cloud and its ply/ copy give the same points --------------------------
 
+
 def _tree_pairs() -> list[tuple[str, str]]:
     root = SHARED_DATA / "trees"
     if not root.is_dir():

@@ -36,11 +36,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("file", help="a .ply, .las, .laz or XYZ text file")
     p.add_argument("--format", choices=sorted(FORMATS), help="read as this format instead of detecting it")
-    p.add_argument("--units", choices=list(UNIT_SCALES), default="m", help="unit of the file's coordinates (default: m)")
+    p.add_argument(
+        "--units", choices=list(UNIT_SCALES), default="m", help="unit of the file's coordinates (default: m)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     p.add_argument("--header-only", action="store_true", help="read only the header (fast; no bounds for PLY/XYZ)")
     p.add_argument(
-        "--max-points", type=int, default=DEFAULT_MAX_POINTS, help=f"refuse larger files (default: {DEFAULT_MAX_POINTS:,})"
+        "--max-points",
+        type=int,
+        default=DEFAULT_MAX_POINTS,
+        help=f"refuse larger files (default: {DEFAULT_MAX_POINTS:,})",
     )
     p.set_defaults(func=run)
 

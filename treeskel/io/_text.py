@@ -40,9 +40,7 @@ def _parse_block(lines: list[bytes], ncols: int, name: str, first_line: int) -> 
         for i, line in enumerate(lines):
             tokens = split_tokens(line)
             if len(tokens) != ncols:
-                raise CloudReadError(
-                    f"{name}: line {first_line + i} has {len(tokens)} values, expected {ncols}"
-                )
+                raise CloudReadError(f"{name}: line {first_line + i} has {len(tokens)} values, expected {ncols}")
             try:
                 [float(t) for t in tokens]
             except ValueError:

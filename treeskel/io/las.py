@@ -182,7 +182,9 @@ def _check_laszip(path: str, name: str, vlr: bytes, offset: int, size: int, coun
         raise CloudReadError(f"{name}: laszip VLR lists {n_items} items in {len(vlr)} bytes")
     items = [struct.unpack_from("<HHH", vlr, 34 + 6 * i) for i in range(n_items)]
     if sum(s for _, s, _ in items) != rec_len:
-        raise CloudReadError(f"{name}: laszip items ({sum(s for _, s, _ in items)} bytes) do not match the record length {rec_len}")
+        raise CloudReadError(
+            f"{name}: laszip items ({sum(s for _, s, _ in items)} bytes) do not match the record length {rec_len}"
+        )
     facts = {"compressor": compressor, "version": f"{vmaj}.{vmin}", "chunk_size": chunk_size}
     if compressor == 1 or count == 0:
         return facts
@@ -207,11 +209,15 @@ def _check_laszip(path: str, name: str, vlr: bytes, offset: int, size: int, coun
     # Each chunk starts with one raw point record, so the chunk data bounds the chunk count.
     data_bytes = table - offset - 8
     variable = chunk_size == 0xFFFFFFFF
-    limit = data_bytes // max(rec_len, 1) if variable else min(-(-count // chunk_size) + 1, data_bytes // max(rec_len, 1))
+    limit = (
+        data_bytes // max(rec_len, 1) if variable else min(-(-count // chunk_size) + 1, data_bytes // max(rec_len, 1))
+    )
     if n_chunks > max(limit, 1):
         raise CloudReadError(f"{name}: LAZ chunk table claims {n_chunks:,} chunks in {data_bytes:,} bytes of points")
     if not variable and count > n_chunks * chunk_size:
-        raise CloudReadError(f"{name}: header claims {count:,} points but {n_chunks} chunks hold at most {n_chunks * chunk_size:,}")
+        raise CloudReadError(
+            f"{name}: header claims {count:,} points but {n_chunks} chunks hold at most {n_chunks * chunk_size:,}"
+        )
     facts["chunks"] = n_chunks
     return facts
 
@@ -273,9 +279,7 @@ def read_las_header(path: str) -> HeaderInfo:
     return HeaderInfo(fmt, os.fspath(path), size, facts["point_count"], fields, (tuple(lo), tuple(hi)), facts)
 
 
-def read_las(
-    path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINTS, min_points: int = 1
-) -> Cloud:
+def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINTS, min_points: int = 1) -> Cloud:
     """Read a LAS/LAZ file (see :func:`treeskel.io.read`)."""
     name = display_name(path)
     info = read_las_header(path)
@@ -285,6 +289,7 @@ def read_las(
     _, patched = _scan(path, name, info.file_size)
     xyz = np.empty((n, 3), dtype=np.float64)
     rgb16 = np.empty((n, 3), dtype=np.uint16) if facts["point_format"] in COLOUR_FORMATS else None
+    classification = np.empty(n, dtype=np.uint8)
     intensity = np.empty(n, dtype=np.float32)
     extra: dict[str, np.ndarray] = {}
     skipped = []
@@ -302,6 +307,7 @@ def read_las(
                 np.multiply(arr[dim], scales[axis], out=xyz[sl, axis])
                 xyz[sl, axis] += offsets[axis]
             intensity[sl] = arr["intensity"]
+            classification[sl] = points.classification
             if rgb16 is not None:
                 for axis, dim in enumerate(("red", "green", "blue")):
                     rgb16[sl, axis] = arr[dim]
@@ -326,6 +332,10 @@ def read_las(
         del rgb16
     if not intensity.any():
         intensity = None
+    # Classification is kept (as an extra field) only when a file actually classifies its points.
+    if classification.any() and "classification" not in extra:
+        extra = {"classification": classification, **extra}
+    del classification
     if skipped:
         facts["skipped_extra_dimensions"] = skipped
     facts["format"] = info.format
@@ -354,30 +364,69 @@ def choose_scales(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return offsets, scales
 
 
-def write_las(cloud: Cloud, path: str, *, fields: dict[str, np.ndarray] | None = None, compress: bool | None = None) -> None:
-    """Write LAS 1.4 (point format 7 with colour, 6 without); LAZ when ``compress`` or the name ends in .laz.
+# Standard dimensions an extra field of the same name is stored in (when its values fit losslessly).
+STANDARD_TARGETS = {
+    "classification": np.uint8, "user_data": np.uint8, "scan_angle": np.int16,
+    "point_source_id": np.uint16, "gps_time": np.float64,
+}  # fmt: skip
 
-    Extra fields become LAS extra bytes; intensity is rounded and clipped to the 16-bit LAS range;
-    colour is stored 16-bit (``v * 257``).
+
+def _fits(values: np.ndarray, dtype) -> bool:
+    if np.dtype(dtype).kind == "f":
+        return values.dtype.kind in "iuf"
+    if values.dtype.kind not in "iu" and not (values.dtype.kind == "f" and np.all(values == np.rint(values))):
+        return False
+    info = np.iinfo(dtype)
+    return len(values) == 0 or (info.min <= values.min() and values.max() <= info.max)
+
+
+def _plan_fields(merged: dict[str, np.ndarray], pf: int, n: int) -> tuple[dict, dict]:
+    """Split fields into standard LAS dimensions and extra bytes.
+
+    A field named like a standard dimension (``classification``, ``gps_time``... e.g. from a PDAL
+    PLY) goes into that dimension when its values fit; otherwise, and for bit-field names such as
+    ``return_number``, it is kept as extra bytes named ``<name>_extra``. Names are cut to LAS's 32 bytes.
     """
     from treeskel.io.ply import writable_field
 
+    taken = {d.lower() for d in laspy.PointFormat(pf).dimension_names} | {"x", "y", "z"}
+    standard: dict[str, np.ndarray] = {}
+    extras: dict[str, np.ndarray] = {}
+    for key, raw in merged.items():
+        values = writable_field(key, raw, n, {"x", "y", "z", "red", "green", "blue", "intensity"})
+        low = key.lower()
+        if low in STANDARD_TARGETS and low not in standard and _fits(values, STANDARD_TARGETS[low]):
+            standard[low] = values.astype(STANDARD_TARGETS[low])
+            continue
+        name = key if low not in taken else f"{key}_extra"
+        name = name.encode()[:32].decode("utf-8", "ignore")
+        while name.lower() in taken or name in extras:
+            name = name[:30] + f"_{len(extras) % 10}"
+        extras[name] = values
+    return standard, extras
+
+
+def write_las(
+    cloud: Cloud, path: str, *, fields: dict[str, np.ndarray] | None = None, compress: bool | None = None
+) -> None:
+    """Write LAS 1.4 (point format 7 with colour, 6 without); LAZ when ``compress`` or the name ends in .laz.
+
+    Extra fields become LAS extra bytes (``classification``, ``gps_time``, ``user_data``,
+    ``scan_angle`` and ``point_source_id`` go into the standard dimensions when they fit); intensity
+    is rounded and clipped to the 16-bit LAS range; colour is stored 16-bit (``v * 257``).
+    """
     n = len(cloud)
     if compress is None:
         compress = os.fspath(path).lower().endswith(".laz")
     if n and not np.isfinite(cloud.xyz).all():
         raise CloudWriteError("cannot write NaN or infinite coordinates to LAS")
     pf = 7 if cloud.rgb is not None else 6
-    standard = set(laspy.PointFormat(pf).dimension_names) | {"x", "y", "z"}
-    merged = {**cloud.extra, **(fields or {})}
-    extras = {k: writable_field(k, v, n, {d.lower() for d in standard}) for k, v in merged.items()}
+    standard, extras = _plan_fields({**cloud.extra, **(fields or {})}, pf, n)
     header = laspy.LasHeader(point_format=pf, version="1.4")
     header.generating_software = "treeskel"
     offsets, scales = choose_scales(cloud.xyz)
     header.offsets, header.scales = offsets, scales
     for k, v in extras.items():
-        if len(k.encode()) > 32:
-            raise CloudWriteError(f"field name {k!r} is longer than the 32 bytes LAS allows")
         header.add_extra_dim(laspy.ExtraBytesParams(name=k, type=v.dtype))
     try:
         with laspy.open(path, mode="w", header=header, do_compress=compress, laz_backend=BACKENDS) as writer:
@@ -394,7 +443,7 @@ def write_las(cloud: Cloud, path: str, *, fields: dict[str, np.ndarray] | None =
                         rec.array[dim] = cloud.rgb[sl, axis].astype(np.uint16) * 257
                 if cloud.intensity is not None:
                     rec.array["intensity"] = np.clip(np.rint(np.nan_to_num(cloud.intensity[sl])), 0, 65535)
-                for k, v in extras.items():
+                for k, v in {**standard, **extras}.items():
                     rec.array[k] = v[sl]
                 writer.write_points(rec)
     except OSError as err:

@@ -49,7 +49,18 @@ TYPES = {
     # Not in the PLY spec but written by some tools (pyntcloud writes numpy bools as one byte).
     "bool": "u1", "int64": "i8", "uint64": "u8",
 }  # fmt: skip
-STRUCT_CODES = {"i1": "b", "u1": "B", "i2": "h", "u2": "H", "i4": "i", "u4": "I", "i8": "q", "u8": "Q", "f4": "f", "f8": "d"}
+STRUCT_CODES = {
+    "i1": "b",
+    "u1": "B",
+    "i2": "h",
+    "u2": "H",
+    "i4": "i",
+    "u4": "I",
+    "i8": "q",
+    "u8": "Q",
+    "f4": "f",
+    "f8": "d",
+}
 ENCODINGS = {"ascii": "", "binary_little_endian": "<", "binary_big_endian": ">"}
 COLOUR_NAMES = {
     "red": 0, "green": 1, "blue": 2, "r": 0, "g": 1, "b": 2,
@@ -241,7 +252,11 @@ def read_ply_header(path: str) -> HeaderInfo:
     h = _parse_header(path, name, size)
     el, index = _vertex(h, name)
     _roles(el, name)
-    facts: dict[str, Any] = {"encoding": h.encoding, "version": h.version, "elements": {e.name: e.count for e in h.elements}}
+    facts: dict[str, Any] = {
+        "encoding": h.encoding,
+        "version": h.version,
+        "elements": {e.name: e.count for e in h.elements},
+    }
     if h.comments:
         facts["comments"] = h.comments
     if h.encoding == "ascii":
@@ -267,9 +282,7 @@ def read_ply_header(path: str) -> HeaderInfo:
     return HeaderInfo("ply", os.fspath(path), size, el.count, tuple(p.name for p in el.props), None, facts)
 
 
-def read_ply(
-    path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINTS, min_points: int = 1
-) -> Cloud:
+def read_ply(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINTS, min_points: int = 1) -> Cloud:
     """Read the vertices of a PLY file (see :func:`treeskel.io.read`)."""
     name, size = display_name(path), file_size(path)
     info = read_ply_header(path)

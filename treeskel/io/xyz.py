@@ -151,9 +151,7 @@ def read_xyz_header(path: str) -> HeaderInfo:
     return HeaderInfo("xyz", os.fspath(path), size, count, fields, None, facts)
 
 
-def read_xyz(
-    path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINTS, min_points: int = 1
-) -> Cloud:
+def read_xyz(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINTS, min_points: int = 1) -> Cloud:
     """Read an XYZ text file (see :func:`treeskel.io.read`)."""
     name, size = display_name(path), file_size(path)
     names, ncols, start, first_line, sep = _layout(path, name, size)
@@ -167,7 +165,9 @@ def read_xyz(
         for block in _text.iter_rows(f, ncols, name=name, first_line=first_line, skip_comments=True):
             total += len(block)
             if total > max_points:
-                raise CloudReadError(f"{name}: more than the limit of {max_points:,} points (raise max_points to read it)")
+                raise CloudReadError(
+                    f"{name}: more than the limit of {max_points:,} points (raise max_points to read it)"
+                )
             blocks.append(block)
     if total == 0:
         raise CloudReadError(f"{name}: no points")
