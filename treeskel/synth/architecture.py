@@ -173,7 +173,7 @@ class _Builder:
             kids = forks.get(j, [])
             for c in kids:
                 if "ratio" in c:
-                    c["r"] = min(c["ratio"] * r, 0.9 * r)
+                    c["r"] = min(max(c["ratio"] * r, c.get("min_radius", 0.0)), 0.9 * r)
                 elif "share" in c:
                     c["r"] = (c["share"] * r**self.a) ** (1 / self.a)
                 else:

@@ -56,6 +56,33 @@ class CrownDesigner:
         self.rng = rng
         self.b = _Builder(rng, pipe_exponent)
         self.size = size
+        self.obstacles: dict = {}  # key -> (points every ~2 cm, radius there)
+
+    def add_obstacle(self, key, pts: np.ndarray, radius) -> None:
+        seg = np.diff(pts, axis=0)
+        L = np.linalg.norm(seg, axis=1)
+        k = np.maximum(1, np.ceil(L / 0.02).astype(int))
+        j = np.repeat(np.arange(len(L)), k)
+        f = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)) / k[j]
+        r = np.broadcast_to(np.asarray(radius, float), (len(pts),))
+        self.obstacles[key] = (pts[j] + f[:, None] * seg[j], r[j] + f * (r[j + 1] - r[j]) if len(pts) > 1 else r[j])
+
+    def conflict(self, pts: np.ndarray, s: np.ndarray, r: float, exclude, margin: float = 0.04) -> float | None:
+        """Arc length of the first place where a tube of radius r along pts comes within
+        ``margin`` of another major branch's bark (None: clear). The first 15 cm are not checked."""
+        from scipy.spatial import cKDTree
+
+        items = [v for k, v in self.obstacles.items() if k != exclude]
+        if not items:
+            return None
+        P = np.vstack([v[0] for v in items])
+        R = np.concatenate([v[1] for v in items])
+        far = s > 0.15
+        if not far.any():
+            return None
+        d, i = cKDTree(P).query(pts[far], k=1)
+        bad = np.flatnonzero(d - R[i] - r < margin)
+        return None if len(bad) == 0 else float(s[far][bad[0]])
 
     # --- minor shoots -------------------------------------------------------------------
     def minor(self, parent: Axis, j: int, r0: float, kind: str, d0: np.ndarray, length: float) -> Axis:
@@ -208,6 +235,10 @@ class CrownDesigner:
             if not demoted:
                 break
         ax.pts = pts[:end]
+        if kind == "scaffold":
+            self.obstacles.pop(("scaffold", leading), None)
+        if kind != "trunk" and len(ax.pts) >= 2:
+            self.add_obstacle(ax.id, ax.pts, ax.r_in)
         for c in [c for cs in forks.values() for c in cs]:
             if c["node"] >= end if "node" in c else c["minor"][0] >= end:
                 continue
@@ -232,29 +263,39 @@ class CrownDesigner:
         kind = c["kind"]
         L = c["length"]
         if kind == "lateral":
-            up = rng.uniform(-0.05, 0.3)
-            droop = rng.uniform(0.0, 0.35)
-            pts, s = grow(rng, parent.pts[j], d0, L, MAJOR_STEP, first, 0.45, lambda f: up - droop * f, -10, 75)
+            # natural laterals keep clear of other branches (crossings are planted defects only):
+            # try other headings, else stop the lateral short of the conflict
+            pd = _axis_dir(parent, j)
+            for attempt in range(8):
+                if attempt:
+                    d0 = direction(pd, rng.uniform(35, 62), rng.uniform(0, 2 * np.pi))
+                    if _elevation(d0) < -10 or _elevation(d0) > 72:
+                        continue
+                up = rng.uniform(-0.05, 0.3)
+                droop = rng.uniform(0.0, 0.35)
+                pts, s = grow(rng, parent.pts[j], d0, L, MAJOR_STEP, first, 0.45, lambda f: up - droop * f, -10, 75)
+                s_conflict = self.conflict(pts, s, c["r"], exclude=parent.id)
+                if s_conflict is None:
+                    break
+            if s_conflict is not None:
+                end = max(2, int(np.searchsorted(s, s_conflict - 0.1)))
+                pts, s = pts[:end], s[:end]
         else:
             pts, s = c["grow"](first)
         taper = np.log(max(c["r"] / max(0.011, 0.35 * c["r"]), 1.01)) / max(s[-1], 0.1) * 0.6
+        if c.get("defect") in ("crossing", "water_sprout", "inward", "hanger"):
+            # planted defects keep their size to the tip (they must stay major to be scored)
+            taper = 0.02
         kids = []
         if kind == "lateral" and c["order"] < max_order and L > 0.9:
             kids = self.laterals_light(pts, s, c["order"])
-        return self.major(
-            parent,
-            j,
-            kind,
-            c["order"],
-            parent.leading,
-            c["r"],
-            pts,
-            s,
-            taper,
-            kids,
-            shoot_density=6.0,
+        ax = self.major(
+            parent, j, kind, c["order"], parent.leading, c["r"], pts, s, taper, kids,
+            shoot_density=1.5 if c.get("defect") else 6.0,
             defect=c.get("defect"),
-        )
+        )  # fmt: skip
+        ax.info.update({k: c[k] for k in ("crosses_leading", "gap") if k in c})
+        return ax
 
     def laterals_light(self, pts, s, order):
         tmp = Axis(id=-1, parent=-1, parent_node=0, kind="tmp", order=order, leading=0, major=True, pts=pts)
@@ -328,10 +369,15 @@ def design(
         up = rng.uniform(0.1, 0.35)
         droop = rng.uniform(0.0, 0.25)
         first = _exit_step(r_in[j], _axis_dir(trunk, min(j, len(tpts) - 2)), dd)
-        pts, s = grow(
-            rng, tpts[j], dd, L, MAJOR_STEP, first, 0.35, lambda f, up=up, dr=droop: up * (1 - f) - dr * f, -5, 80
-        )
+        for _ in range(8):
+            # scaffolds keep clear of each other (more than 30 cm out from the trunk)
+            pts, s = grow(rng, tpts[j], dd, L, MAJOR_STEP, first, 0.35, lambda f, up=up, dr=droop: up * (1 - f) - dr * f,
+                          -5, 80)  # fmt: skip
+            if cd.conflict(pts[s > 0.3], s[s > 0.3], scaffold_r[k], exclude=None, margin=0.08) is None:
+                break
+            up, droop = rng.uniform(0.1, 0.35), rng.uniform(0.0, 0.25)
         sc.append({"node": j, "r": scaffold_r[k], "pts": pts, "s": s, "az": az[k]})
+        cd.add_obstacle(("scaffold", k + 1), pts, scaffold_r[k])
     # planted defects, each on its own scaffold where possible
     plans: list[list[dict]] = [[] for _ in range(n)]
     for i, kind in enumerate(defects):
@@ -354,6 +400,9 @@ def design(
         j = int(rng.integers(2, max(3, jn[0] - 2)))
         dd = direction(d0, rng.uniform(30, 70), rng.uniform(0, 2 * np.pi))
         cd.minor(trunk, j, rng.uniform(0.003, 0.006), "shoot", dd, rng.uniform(0.1, 0.4))
+    for ax in cd.b.axes:
+        if ax.defect == "crossing":
+            _aim_crossing(cd.b.axes, ax)
     # leading ids in order of junction height (scaffolds were added in that order)
     return Architecture(
         axes=cd.b.axes,
@@ -379,13 +428,14 @@ def _plant(cd: CrownDesigner, kind: str, k: int, sc: list[dict]) -> dict | None:
 
     base = {"defect": kind, "order": 2}
     if kind == "water_sprout":
-        j = node_at(0.3, 0.65)
+        j = node_at(0.25, 0.5)
         d0 = direction(UP, rng.uniform(0, 10), rng.uniform(0, 2 * np.pi))
         length = rng.uniform(0.8, 1.4)
         grow_fn = _grower(cd, pts[j], d0, length, 0.2, lambda f: 1.0, 60, 90)
         return base | {
             "node": j,
-            "radius": rng.uniform(0.0115, 0.015),
+            "ratio": rng.uniform(0.32, 0.42),
+            "min_radius": 0.014,
             "dir": d0,
             "length": length,
             "kind": kind,
@@ -412,7 +462,7 @@ def _plant(cd: CrownDesigner, kind: str, k: int, sc: list[dict]) -> dict | None:
             "grow": grow_fn,
         }
     if kind == "inward":
-        j = node_at(0.45, 0.75)
+        j = node_at(0.35, 0.6)
         rad = np.hypot(*pts[j][:2])
         if rad < 0.7:
             return None
@@ -422,14 +472,15 @@ def _plant(cd: CrownDesigner, kind: str, k: int, sc: list[dict]) -> dict | None:
         grow_fn = _grower(cd, pts[j], dd, length, 0.12, lambda f: 0.0, -10, 40)
         return base | {
             "node": j,
-            "radius": rng.uniform(0.011, 0.014),
+            "ratio": rng.uniform(0.32, 0.42),
+            "min_radius": 0.014,
             "dir": dd,
             "length": length,
             "kind": kind,
             "grow": grow_fn,
         }
     if kind == "hanger":
-        j = node_at(0.4, 0.75)
+        j = node_at(0.3, 0.6)
         h = _radial(pts[j])
         ang = rng.choice([-1, 1]) * rng.uniform(0.3, 1.2)
         h = np.array([h[0] * np.cos(ang) - h[1] * np.sin(ang), h[0] * np.sin(ang) + h[1] * np.cos(ang), 0])
@@ -439,7 +490,8 @@ def _plant(cd: CrownDesigner, kind: str, k: int, sc: list[dict]) -> dict | None:
         grow_fn = _grower(cd, pts[j], dd, length, 0.15, lambda f: -0.2, -75, -15)
         return base | {
             "node": j,
-            "radius": rng.uniform(0.011, 0.014),
+            "ratio": rng.uniform(0.32, 0.42),
+            "min_radius": 0.014,
             "dir": dd,
             "length": length,
             "kind": kind,
@@ -451,10 +503,13 @@ def _plant(cd: CrownDesigner, kind: str, k: int, sc: list[dict]) -> dict | None:
         pos = order.index(k)
         oi = order[(pos + rng.choice([-1, 1])) % n]
         other = sc[oi]
-        j = node_at(0.35, 0.6)
+        j = node_at(0.3, 0.55)
         P = pts[j]
-        qi = int(np.argmin(np.linalg.norm(other["pts"] - P, axis=1) + 10 * (other["s"] < 0.4)))
-        qi = min(qi + int(rng.integers(2, 8)), len(other["pts"]) - 2)
+        # aim at the neighbour where it is about as far from the trunk as the fork, a little further out
+        rho_b = np.hypot(other["pts"][:, 0], other["pts"][:, 1])
+        want = np.hypot(P[0], P[1]) + rng.uniform(0.1, 0.35)
+        qi = int(np.argmin(np.abs(rho_b - want) + 10 * (other["s"] < 0.4)))
+        qi = min(qi, len(other["pts"]) - 2)
         Q = other["pts"][qi]
         if np.linalg.norm(Q - P) > 1.8 or np.linalg.norm(Q - P) < 0.3:
             return None
@@ -462,19 +517,21 @@ def _plant(cd: CrownDesigner, kind: str, k: int, sc: list[dict]) -> dict | None:
         nrm = np.cross(Q - P, dB)
         if np.linalg.norm(nrm) < 1e-6:
             return None
-        rad = rng.uniform(0.011, 0.014)
+        rad = 0.016
         Qp = Q + _unit(nrm) * rng.choice([-1, 1]) * (other["r"] + rad + rng.uniform(0.0, 0.01))
         dd = _unit(Qp - P)
         length = float(np.linalg.norm(Qp - P) + rng.uniform(0.2, 0.4))
         grow_fn = _grower(cd, P, dd, length, 0.0, lambda f: 0.0, -90, 90)
         return base | {
             "node": j,
-            "radius": rad,
+            "ratio": rng.uniform(0.32, 0.42),
+            "min_radius": 0.014,
             "dir": dd,
             "length": length,
             "kind": kind,
             "grow": grow_fn,
             "crosses_leading": oi + 1,
+            "gap": float(rng.uniform(0.003, 0.015)),
         }
     raise ValueError(kind)
 
@@ -484,3 +541,47 @@ def _grower(cd, start, d0, length, curvature, tropism, lo, hi):
         return grow(cd.rng, start, d0, length, MAJOR_STEP, first, curvature, tropism, lo, hi)
 
     return g
+
+
+def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Rotation matrix taking unit vector a to unit vector b."""
+    v = np.cross(a, b)
+    c = float(a @ b)
+    if np.linalg.norm(v) < 1e-12:
+        return np.eye(3)
+    K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + K + K @ K / (1 + c)
+
+
+def _aim_crossing(axes: list[Axis], ax: Axis) -> None:
+    """Turn a planted crossing branch (straight) about its fork so that its bark passes the other
+    scaffold's bark at exactly the planted gap, now that all radii are known. Its shoots turn with it."""
+    other = [a for a in axes if a.kind == "scaffold" and a.leading == ax.info.get("crosses_leading")]
+    if not other or len(ax.pts) < 3:
+        return
+    B = other[0]
+    gap = ax.info.get("gap", 0.01)
+    P = ax.pts[0]
+    sub = [ax.id]
+    k = 0
+    while k < len(sub):
+        sub.extend(axes[sub[k]].children)
+        k += 1
+    for _ in range(4):
+        d = _unit(ax.pts[-1] - P)
+        L = np.linalg.norm(ax.pts[-1] - P)
+        rel = B.pts - P
+        t = np.clip(rel @ d, 0, L)
+        foot = P + t[:, None] * d
+        dist = np.linalg.norm(B.pts - foot, axis=1)
+        q = int(np.argmin(dist - B.r_in))
+        Q, rq, tq = B.pts[q], B.r_in[q], t[q]
+        sq = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(ax.pts, axis=0), axis=1))])
+        rc = float(np.interp(tq, sq, ax.r_in))
+        off = foot[q] - Q
+        n = _unit(off) if np.linalg.norm(off) > 1e-6 else _unit(np.cross(d, B.pts[min(q + 1, len(B.pts) - 1)] - Q))
+        target = Q + n * (rq + rc + gap)
+        d_new = _unit(target - P)
+        R = _rotation(d, d_new)
+        for a in sub:
+            axes[a].pts = (axes[a].pts - P) @ R.T + P

@@ -51,6 +51,9 @@ class SynthParams(BaseModel):
     hole_rate: float = Field(
         0.15, ge=0, le=0.5, description="Share of the tree surface lost in contiguous occlusion holes."
     )
+    density_variation: float = Field(
+        0.3, ge=0, le=1, description="Smooth density changes over the tree and fewer points high up (0: uniform)."
+    )
     noise_sigma: float = Field(
         0.0015, ge=0, le=0.01, description="Gaussian noise on surface points, m (photogrammetric mm noise)."
     )

@@ -62,6 +62,22 @@ def hole_mask(rng, xyz, nrm, seg_axis, n_axes, hole_rate, trunk_top):
     return score > thr
 
 
+class DensityField:
+    """Keep probability of a bark point: photogrammetric density varies smoothly over the tree and
+    falls with height (the cameras circle the tree at 1.5-1.9 m)."""
+
+    def __init__(self, rng: np.random.Generator, strength: float):
+        self.strength = strength
+        self.field = fourier_field(rng, 3, 6, (0.5, 2.5))
+
+    def __call__(self, xyz: np.ndarray) -> np.ndarray:
+        if self.strength <= 0:
+            return np.ones(len(xyz), np.float32)
+        f01 = np.clip(0.5 + 0.35 * self.field(xyz), 0, 1)
+        high = np.clip((xyz[:, 2] - 2.5) / 4.0, 0, 1).astype(np.float32)
+        return (1 - 0.6 * self.strength * f01) * (1 - 0.6 * self.strength * high)
+
+
 def ground_points(rng, n, radius_inner, radius_outer, trunk_base_r):
     """Meadow: a disc with grass roughness (density falls off beyond the crown) and grass tufts."""
     n_tuft = int(round(0.12 * n))
@@ -79,7 +95,7 @@ def ground_points(rng, n, radius_inner, radius_outer, trunk_base_r):
     z = 0.012 * undul(xy) + np.abs(rng.normal(0, 0.012, n_soil))
     soil = np.column_stack([xy, z])
     # tufts: clumps of near-vertical blades up to 8-30 cm
-    n_t = max(1, n_tuft // 400)
+    n_t = max(1, n_tuft // 150)
     centres_r = radius_inner * 1.1 * np.sqrt(rng.random(n_t))
     ca = rng.uniform(0, 2 * np.pi, n_t)
     centres = np.column_stack([centres_r * np.cos(ca), centres_r * np.sin(ca)])
@@ -87,10 +103,10 @@ def ground_points(rng, n, radius_inner, radius_outer, trunk_base_r):
     if len(centres) == 0:
         centres = np.array([[radius_inner, 0.0]])
     which = rng.integers(0, len(centres), n_tuft)
-    h = rng.uniform(0.08, 0.3, len(centres))[which]
+    h = rng.uniform(0.05, 0.22, len(centres))[which]
     frac = rng.random(n_tuft) ** 0.7
     lean = rng.normal(0, 0.25, (n_tuft, 2))
-    txy = centres[which] + rng.normal(0, 0.05, (n_tuft, 2)) + lean * (frac * h)[:, None]
+    txy = centres[which] + rng.normal(0, 0.035, (n_tuft, 2)) + lean * (frac * h)[:, None]
     tz = 0.012 * undul(txy) + frac * h
     tuft = np.column_stack([txy, tz])
     xyz = np.vstack([soil, tuft])
@@ -114,8 +130,7 @@ def outlier_points(rng, n, lo, hi):
     """Far outliers: half scattered over the scene's box, half in small floating clumps."""
     n_scatter = n - n // 2
     pad = np.array([1.0, 1.0, 0.5])
-    scatter = rng.uniform(lo - pad, hi + pad, (n_scatter, 3))
-    scatter[:, 2] = np.maximum(scatter[:, 2], 0.3)
+    scatter = rng.uniform(np.array([lo[0] - pad[0], lo[1] - pad[1], 0.3]), hi + pad, (n_scatter, 3))
     n_clump = n - n_scatter
     k = max(1, n_clump // 60)
     centres = rng.uniform(lo, hi, (k, 3))

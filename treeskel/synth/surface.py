@@ -120,9 +120,10 @@ def _stoch_round(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return (f + (rng.random(x.shape) < (x - f))).astype(np.int64)
 
 
-def surface_area(seg: Segments) -> float:
+def segment_areas(seg: Segments) -> np.ndarray:
+    """Lateral area of every frustum, m^2."""
     L = np.linalg.norm(seg.b - seg.a, axis=1)
-    return float(np.sum(np.pi * (seg.r0 + seg.r1) * np.sqrt(L**2 + (seg.r0 - seg.r1) ** 2)))
+    return np.pi * (seg.r0 + seg.r1) * np.sqrt(L**2 + (seg.r0 - seg.r1) ** 2)
 
 
 CHUNK_CELLS = 2_000_000

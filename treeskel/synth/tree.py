@@ -20,7 +20,7 @@ from treeskel.synth.architecture import (
 )
 from treeskel.synth.crown import DEFECT_KINDS, design
 from treeskel.synth.params import SynthParams
-from treeskel.synth.surface import build_segments, sample, surface_area
+from treeskel.synth.surface import build_segments, sample, segment_areas
 from treeskel.synth.truth import index_skeleton, pruning_truth, reference_graph, skeleton_graph, trunk_diameter
 
 # share of sampled bark expected to fall inside other tubes at forks (removed), plus slack
@@ -133,11 +133,15 @@ def make_tree(params: SynthParams) -> SynthTree:
     n_ground = int(round(params.ground_share * n)) if params.ground else 0
     n_tree = n - n_out - n_fringe - n_ground
 
-    area = surface_area(seg)
-    want = n_tree * _INSIDE_SLACK / (1 - params.hole_rate)
-    spacing = float(np.sqrt(area / want))
+    density = scene.DensityField(r_surf, params.density_variation)
+    areas = segment_areas(seg)
+    mean_keep = float(np.sum(areas * density(0.5 * (seg.a + seg.b))) / areas.sum())
+    want = n_tree * _INSIDE_SLACK / (1 - params.hole_rate) / mean_keep
+    spacing = float(np.sqrt(areas.sum() / want))
     for _ in range(4):
         xyz, nrm, sid = sample(seg, arch, spacing, r_surf)
+        keep = r_surf.random(len(xyz), dtype=np.float32) < density(xyz)
+        xyz, nrm, sid = xyz[keep], nrm[keep], sid[keep]
         keep = scene.hole_mask(r_surf, xyz, nrm, seg.axis[sid], len(arch.axes), params.hole_rate, arch.trunk_top)
         xyz, nrm, sid = xyz[keep], nrm[keep], sid[keep]
         if len(xyz) >= n_tree:
