@@ -271,9 +271,11 @@ class CrownDesigner:
                     d0 = direction(pd, rng.uniform(35, 62), rng.uniform(0, 2 * np.pi))
                     if _elevation(d0) < -10 or _elevation(d0) > 72:
                         continue
-                up = rng.uniform(-0.05, 0.3)
+                up = rng.uniform(0.05, 0.45)
                 droop = rng.uniform(0.0, 0.35)
-                pts, s = grow(rng, parent.pts[j], d0, L, MAJOR_STEP, first, 0.45, lambda f: up - droop * f, -10, 75)
+                pts, s = grow(
+                    rng, parent.pts[j], d0, L, MAJOR_STEP, first, 0.45, lambda f, up=up, dr=droop: up - dr * f, -10, 75
+                )
                 s_conflict = self.conflict(pts, s, c["r"], exclude=parent.id)
                 if s_conflict is None:
                     break
@@ -366,8 +368,8 @@ def design(
             ]
         )
         L = rng.uniform(2.3, 3.6) * size
-        up = rng.uniform(0.1, 0.35)
-        droop = rng.uniform(0.0, 0.25)
+        up = rng.uniform(0.15, 0.45)
+        droop = rng.uniform(0.0, 0.2)
         first = _exit_step(r_in[j], _axis_dir(trunk, min(j, len(tpts) - 2)), dd)
         for _ in range(8):
             # scaffolds keep clear of each other (more than 30 cm out from the trunk)
@@ -375,7 +377,7 @@ def design(
                           -5, 80)  # fmt: skip
             if cd.conflict(pts[s > 0.3], s[s > 0.3], scaffold_r[k], exclude=None, margin=0.08) is None:
                 break
-            up, droop = rng.uniform(0.1, 0.35), rng.uniform(0.0, 0.25)
+            up, droop = rng.uniform(0.15, 0.45), rng.uniform(0.0, 0.2)
         sc.append({"node": j, "r": scaffold_r[k], "pts": pts, "s": s, "az": az[k]})
         cd.add_obstacle(("scaffold", k + 1), pts, scaffold_r[k])
     # planted defects, each on its own scaffold where possible

@@ -340,7 +340,7 @@ def save_truth(tree, directory, *, compress: bool = False) -> Path:
         np.save(d / "labels.npy", tree.labels)
         np.save(d / "point_node.npy", tree.point_node)
         np.save(d / "point_kind.npy", tree.point_kind)
-    (d / "skeleton.json").write_text(tree.skeleton.model_dump_json(indent=1))
+    (d / "skeleton.json").write_text(tree.skeleton.model_dump_json())
     (d / "reference_graph.json").write_text(tree.reference.model_dump_json(indent=1))
     (d / "truth.json").write_text(json.dumps(tree.truth_dict(), indent=1))
     return d
