@@ -23,15 +23,15 @@ from treeskel.params import PipelineParams
 from treeskel.result import Result
 from treeskel.schema import ModelInfo, RunReport, StageTiming, TreeGraph
 from treeskel.stages.branch_nodes import cluster_branches
+from treeskel.stages.finish import NodeSet, finish_nodes
 from treeskel.stages.graph import build_tree
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.trunk import Cylinder, find_trunk
 
 Progress = Callable[[str, float], None]
 
-#: Share of the overall progress taken by the preprocessing (stages 1-6).
-PREPROCESS_SHARE = 0.7
-_STAGES = (("trunk", 0.05), ("branch_nodes", 0.1), ("graph", 0.1), ("leading_branches", 0.05))
+#: Relative share of the skeleton stages in the progress left after the preprocessing.
+_STAGES = (("trunk", 0.1), ("branch_nodes", 0.45), ("graph", 0.35), ("leading_branches", 0.1))
 
 
 def peak_rss_bytes() -> int:
@@ -45,6 +45,7 @@ class _Clock:
     def __init__(self, progress: Progress | None, start_fraction: float):
         self.progress = progress
         self.done = start_fraction
+        self.scale = 1.0 - start_fraction
         self.timings: list[StageTiming] = []
         self._t = time.perf_counter()
 
@@ -52,7 +53,7 @@ class _Clock:
         now = time.perf_counter()
         self.timings.append(StageTiming(stage=name, seconds=now - self._t, peak_rss_bytes=peak_rss_bytes()))
         self._t = now
-        self.done = min(1.0, self.done + share)
+        self.done = min(1.0, self.done + share * self.scale)
         if self.progress is not None:
             self.progress(name, self.done)
 
@@ -107,12 +108,10 @@ def run(
     if models is None:
         models = modelstore.load_default()
 
-    def pre_progress(stage: str, fraction: float) -> None:
-        if progress is not None:
-            progress(stage, PREPROCESS_SHARE * float(fraction))
-
-    pre = preprocess.run(cloud, params, models, pre_progress)
-    return skeletonise(cloud, pre, params, progress, models=models, started=started)
+    pre = preprocess.run(cloud, params, models, progress)
+    return skeletonise(
+        cloud, pre, params, progress, models=models, started=started, progress_start=preprocess.PROGRESS_SHARE
+    )
 
 
 def skeletonise(
@@ -123,6 +122,7 @@ def skeletonise(
     *,
     models=None,
     started: float | None = None,
+    progress_start: float = 0.0,
 ) -> Result:
     """Stages 7-10 on a preprocessed cloud: trunk, branch nodes, graph, leading branches, labels.
 
@@ -138,6 +138,8 @@ def skeletonise(
         Only used to name the models in the report.
     started : float, optional
         ``time.perf_counter()`` at the start of the run, for the total time.
+    progress_start : float
+        Overall fraction already done when this starts (the preprocessing's share).
 
     Returns
     -------
@@ -145,7 +147,7 @@ def skeletonise(
     """
     params = params or PipelineParams()
     started = time.perf_counter() if started is None else started
-    clock = _Clock(progress, PREPROCESS_SHARE)
+    clock = _Clock(progress, progress_start)
     warnings = list(getattr(pre, "warnings", []) or [])
     xyz = np.asarray(pre.xyz, float)
     sub_labels = np.asarray(pre.labels, np.int32).copy()
@@ -197,7 +199,12 @@ def skeletonise(
     node_of_input = node_of_sub[inverse]
     input_points = np.bincount(node_of_input[node_of_input >= 0], minlength=len(centres))
     radii = np.concatenate([trunk.radii, _cluster_radii(xyz[branch_idx], clusters.cluster_of_point, clusters.n_clusters)])
-    graph = _tree_graph(pre.transform, centres, radii, input_points, lead, tree.reached, n_trunk, labels)
+    nodes = finish_nodes(
+        trunk, clusters, centres, lead.parent, tree.reached, lead, radii, input_points,
+        refine_trunk=params.trunk.refine_nodes, tip_nodes=params.graph.tip_nodes,
+        min_spur_length=params.graph.min_spur_length,
+    )
+    graph = _tree_graph(pre.transform, nodes, lead, labels)
     clock.stage("leading_branches", _STAGES[3][1])
 
     timings = _pre_timings(getattr(pre, "timings", None)) + clock.timings
@@ -250,29 +257,29 @@ def _cluster_radii(pts: np.ndarray, cluster: np.ndarray, k: int) -> np.ndarray:
     return np.sqrt(np.maximum(val[:, 0] + val[:, 1], 0.0))
 
 
-def _tree_graph(transform, centres, radii, input_points, lead, reached, n_trunk, labels) -> TreeGraph:
-    """The node tree as a TreeGraph in the input frame; ids: trunk bottom to top, then branches parents first."""
+def _tree_graph(transform, nodes: NodeSet, lead, labels) -> TreeGraph:
+    """The nodes as a TreeGraph in the input frame; ids: trunk bottom to top, then branches parents first."""
     transform = np.asarray(transform, float)
     inv = np.linalg.inv(transform)
-    xyz_in = centres @ inv[:3, :3].T + inv[:3, 3]
-    members = reached.copy()
-    order = np.concatenate([np.arange(n_trunk), depth_order(lead.parent, _branch_mask(members, n_trunk))])
-    new_id = np.full(len(centres), -1, np.int64)
+    xyz_in = nodes.xyz @ inv[:3, :3].T + inv[:3, 3]
+    order = np.concatenate([nodes.trunk_chain, depth_order(nodes.parent, nodes.in_tree & ~nodes.is_trunk)])
+    new_id = np.full(len(nodes.xyz), -1, np.int64)
     new_id[order] = np.arange(len(order))
-    nodes, edges = [], []
+    out_nodes, edges = [], []
     for old in order:
-        k = int(lead.branch_of_node[old])
-        nodes.append(
+        k = int(nodes.leading[old])
+        r = float(nodes.radius[old])
+        out_nodes.append(
             {
                 "id": int(new_id[old]),
                 "xyz": tuple(float(v) for v in xyz_in[old]),
-                "kind": "trunk" if old < n_trunk else "branch",
+                "kind": "trunk" if nodes.is_trunk[old] else "branch",
                 "leading_branch": k if k > 0 else None,
-                "radius": float(radii[old]) if np.isfinite(radii[old]) else None,
-                "n_points": int(input_points[old]),
+                "radius": r if np.isfinite(r) and r > 0 else None,
+                "n_points": int(nodes.points[old]),
             }
         )
-        p = int(lead.parent[old])
+        p = int(nodes.parent[old])
         if p >= 0:
             edges.append(
                 {"source": int(new_id[p]), "target": int(new_id[old]), "length": float(np.linalg.norm(xyz_in[old] - xyz_in[p]))}
@@ -282,15 +289,7 @@ def _tree_graph(transform, centres, radii, input_points, lead, reached, n_trunk,
         {"id": k, "base_node": int(new_id[b]), "n_points": int(lb_points[k])}
         for k, b in enumerate(lead.base_nodes, start=1)
     ]
-    return TreeGraph(
-        transform=transform.tolist(), root=0, nodes=nodes, edges=edges, leading_branches=leading
-    )
-
-
-def _branch_mask(reached, n_trunk):
-    m = reached.copy()
-    m[:n_trunk] = False
-    return m
+    return TreeGraph(transform=transform.tolist(), root=0, nodes=out_nodes, edges=edges, leading_branches=leading)
 
 
 def _pre_timings(timings) -> list[StageTiming]:
@@ -300,7 +299,13 @@ def _pre_timings(timings) -> list[StageTiming]:
         return [StageTiming(stage=str(k), seconds=float(v)) for k, v in timings.items()]
     out = []
     for t in timings:
-        out.append(t if isinstance(t, StageTiming) else StageTiming.model_validate(t))
+        if isinstance(t, StageTiming):
+            out.append(t)
+        elif isinstance(t, dict):
+            out.append(StageTiming.model_validate(t))
+        else:
+            stage, seconds = t[0], t[1]
+            out.append(StageTiming(stage=str(stage), seconds=float(seconds)))
     return out
 
 

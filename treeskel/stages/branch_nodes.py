@@ -39,10 +39,13 @@ class BranchClusters:
         Cluster of each input point (0..k-1).
     centres : ndarray of shape (k, 3)
         Mean of each cluster's (contracted) points: the branch node positions.
+    moved : ndarray of shape (n, 3)
+        The points after contraction (the input points when contraction is off).
     """
 
     cluster_of_point: np.ndarray
     centres: np.ndarray
+    moved: np.ndarray
 
     @property
     def n_clusters(self) -> int:
@@ -94,9 +97,11 @@ def _blocks(index: np.ndarray, xyz: np.ndarray, limit: int) -> list[np.ndarray]:
 
 
 def contract(xyz: np.ndarray, radius: float, iterations: int) -> np.ndarray:
-    """Points pulled towards the local centre of mass (the branch axis), by neighbourhood means.
+    """Points pulled towards the branch axis: towards their neighbourhood mean, across the local direction.
 
-    Works on voxel means (voxel edge ``radius / 4``) weighted by their point counts, so the cost is
+    Each step moves a point to its neighbourhood's mean minus the part of that move along the
+    neighbourhood's principal direction, so branches thin towards their axes while tips and forks
+    stay where they are. Works on voxel means (voxel edge ``radius / 4``) weighted by their point counts, so the cost is
     linear in the points and bounded per voxel; every point moves by the shift of its voxel.
 
     Examples
@@ -121,9 +126,17 @@ def contract(xyz: np.ndarray, radius: float, iterations: int) -> np.ndarray:
         tree = cKDTree(pos)
         near = tree.sparse_distance_matrix(tree, radius, output_type="coo_matrix").tocsr()
         near.data[:] = 1.0
-        near = near + diags(np.ones(k))  # self pairs at distance 0 are not stored
-        weight = near @ w
-        pos = (near @ (pos * w[:, None])) / weight[:, None]
+        near = (near + diags(np.ones(k))) @ diags(w)  # self pairs at distance 0 are not stored
+        weight = np.asarray(near.sum(axis=1)).ravel()
+        mean = (near @ pos) / weight[:, None]
+        rel = pos - mean
+        second = np.stack([near @ (pos[:, a] * pos[:, b]) for a in range(3) for b in range(3)], axis=1)
+        cov = second.reshape(k, 3, 3) / weight[:, None, None] - mean[:, :, None] * mean[:, None, :]
+        axis = np.linalg.eigh(cov)[1][:, :, 2]
+        # Move across the branch only: along it, a tip or a fork would be pulled back into the branch.
+        step = -rel
+        step -= (step * axis).sum(axis=1)[:, None] * axis
+        pos = pos + step
     return xyz + (pos - rep)[vox]
 
 
@@ -166,7 +179,7 @@ def cluster_branches(xyz: np.ndarray, params: NodeParams = NodeParams(), seed: i
     """
     n = len(xyz)
     if n == 0:
-        return BranchClusters(np.zeros(0, np.int64), np.zeros((0, 3)))
+        return BranchClusters(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
     moved = contract(xyz, params.contract_radius, params.contract_iterations)
     if params.chunk_points and n > params.chunk_points:
         labels = np.empty(n, np.int64)
@@ -185,4 +198,4 @@ def cluster_branches(xyz: np.ndarray, params: NodeParams = NodeParams(), seed: i
     k = int(labels.max()) + 1
     counts = np.bincount(labels, minlength=k).astype(float)
     centres = np.column_stack([np.bincount(labels, weights=moved[:, d], minlength=k) for d in range(3)]) / counts[:, None]
-    return BranchClusters(labels.astype(np.int64), centres)
+    return BranchClusters(labels.astype(np.int64), centres, moved)

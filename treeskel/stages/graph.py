@@ -128,11 +128,18 @@ def _reduce_min(key: np.ndarray, value: np.ndarray) -> tuple[np.ndarray, np.ndar
     return key[start], np.minimum.reduceat(value, start)
 
 
-def _weights(adj: Adjacency, centres: np.ndarray, params: GraphParams) -> np.ndarray:
+def _weights(adj: Adjacency, centres: np.ndarray, params: GraphParams, n_trunk: int = 0) -> np.ndarray:
     if params.edge_weight == "min_distance":
         return adj.distance + _EPS
-    # Centre distance, plus the gap itself so that a link across a gap costs more than a touching one.
-    return np.linalg.norm(centres[adj.i] - centres[adj.j], axis=1) + adj.distance + _EPS
+    # The trunk is reached anywhere on its bark, not at its slice centre (ids below n_trunk are trunk slices).
+    trunk_edge = adj.i < n_trunk
+    # Squared centre distance: a path through an intermediate node is always cheaper than a jump over it
+    # (a^2 + b^2 < (a + b)^2), so paths step from cluster to neighbouring cluster and no cluster is left
+    # hanging beside the path as a false side branch. The squared gap makes a gap cost more than a touch.
+    w = np.sum((centres[adj.i] - centres[adj.j]) ** 2, axis=1)
+    w[trunk_edge] = 0.0
+    return w + adj.distance**2 + _EPS
+
 
 
 def _shortest_tree(n_nodes, i, j, w, n_trunk):
@@ -183,7 +190,7 @@ def build_tree(
     # Trunk nodes are chained separately; a trunk-trunk edge would let paths run up the trunk.
     branch_edge = adj.j >= n_trunk
     adj = Adjacency(adj.i[branch_edge], adj.j[branch_edge], adj.distance[branch_edge])
-    w = _weights(adj, centres, params)
+    w = _weights(adj, centres, params, n_trunk)
     parent, reached, _ = _shortest_tree(n_nodes, adj.i, adj.j, w, n_trunk)
 
     n_bridges = 0
@@ -191,7 +198,7 @@ def build_tree(
         bi, bj, bd = _bridge(xyz, node, centres, parent, reached, adj, params)
         n_bridges = len(bi)
         if n_bridges:
-            bw = _weights(Adjacency(bi, bj, bd), centres, params) + bd  # a bridge costs its gap twice
+            bw = _weights(Adjacency(bi, bj, bd), centres, params, n_trunk) + bd**2  # a bridge costs its gap twice
             parent, reached, _ = _shortest_tree(
                 n_nodes, np.concatenate([adj.i, bi]), np.concatenate([adj.j, bj]), np.concatenate([w, bw]), n_trunk
             )

@@ -48,12 +48,18 @@ class Trunk:
         Trunk radius at each slice (a circle fit where the slice is well covered, else the cylinder's).
     top : float
         Height along the axis (from the axis point) where the trunk ends.
+    foot : ndarray of shape (3,)
+        The stem foot: the axis at the lowest trunk point (the root of the graph).
+    cylinder : Cylinder
+        The cylinder the trunk was taken from.
     """
 
     slice_of_point: np.ndarray
     centres: np.ndarray
     radii: np.ndarray
     top: float
+    foot: np.ndarray
+    cylinder: Cylinder
 
     @property
     def mask(self) -> np.ndarray:
@@ -237,7 +243,6 @@ def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams
     base_comp = np.bincount(comp[low]).argmax()
     keep = comp == base_comp
     cand, t_c = cand[keep], t_c[keep]
-    d_c = d[in_tube][keep]
 
     height = max(params.slice_factor * 2 * r, 1e-3)
     t0 = t_c.min()
@@ -273,5 +278,32 @@ def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams
         if fit is not None and 0.5 * r <= fit[1] <= 1.5 * r and np.linalg.norm(fit[0]) <= 0.5 * r:
             centres[s] = on_axis + fit[0][0] * u + fit[0][1] * v
             radii[s] = fit[1]
-    del d_c
-    return Trunk(slice_of_point=slice_of_point, centres=centres, radii=radii, top=float(t0 + n_slices * height))
+    return Trunk(
+        slice_of_point=slice_of_point, centres=centres, radii=radii, top=float(t0 + n_slices * height),
+        foot=cyl.point + t0 * cyl.axis, cylinder=cyl,
+    )
+
+
+def junction_height(trunk: Trunk, base: np.ndarray, direction: np.ndarray) -> float:
+    """Height along the trunk axis where a branch, followed back from its base along ``direction``, meets it.
+
+    The closest approach of the branch line and the trunk axis; for a branch running almost along
+    the trunk, the height of its base.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> cyl = Cylinder(np.zeros(3), np.array([0, 0, 1.0]), 0.1)
+    >>> tk = Trunk(np.zeros(0, int), np.zeros((1, 3)), np.ones(1), 2.0, np.zeros(3), cyl)
+    >>> round(junction_height(tk, np.array([0.3, 0, 1.3]), np.array([1.0, 0, 1.0])), 3)
+    1.0
+    """
+    cyl = trunk.cylinder
+    d = direction / max(np.linalg.norm(direction), 1e-12)
+    w = base - cyl.point
+    b = float(d @ cyl.axis)
+    if abs(b) > 0.95:
+        return float(w @ cyl.axis)
+    # Closest points of lines p + mu*a and base + lam*d: solve the 2x2 normal equations.
+    mu = (w @ cyl.axis - b * (w @ d)) / (1 - b * b)
+    return float(mu)

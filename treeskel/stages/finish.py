@@ -1,0 +1,333 @@
+"""Final shape of the node tree: where the trunk starts and ends, where branches meet it, where they end.
+
+The paper's nodes are slice and cluster centres, so every end of the skeleton sits half a slice or
+half a cluster short of the real one: the root is above the stem foot, a leading branch hangs from
+the slice centre nearest to it instead of the height where its axis meets the trunk, and a branch
+ends at the centre of its last cluster. With ``refine_trunk`` the root is the stem foot, each
+leading branch gets a trunk node at its junction height (the closest approach of its first 25 cm
+and the trunk axis), and trunk slices above the last junction (the bases of the last scaffolds,
+still inside the tube) are folded into it. With ``tip_nodes`` every branch end gets a node at the
+far end of its last cluster.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from treeskel.stages.branch_nodes import BranchClusters
+from treeskel.stages.leading import LeadingBranches, depth_order
+from treeskel.stages.trunk import Trunk, junction_height
+
+_DIRECTION_LENGTH = 0.25  # m of a branch used for its direction at the junction
+_MERGE_JUNCTIONS = 0.02  # junctions closer than this along the trunk share a node, m
+
+
+@dataclass(frozen=True)
+class NodeSet:
+    """The final nodes (levelled frame). Index = node; ``trunk_chain`` lists trunk nodes bottom to top."""
+
+    xyz: np.ndarray
+    parent: np.ndarray
+    is_trunk: np.ndarray
+    leading: np.ndarray
+    radius: np.ndarray
+    points: np.ndarray
+    in_tree: np.ndarray
+    trunk_chain: np.ndarray
+
+
+def _direction(b: int, centres, children, weight) -> np.ndarray:
+    """From node b along its heaviest children for about 25 cm."""
+    cur, length = b, 0.0
+    while length < _DIRECTION_LENGTH and children[cur]:
+        nxt = max(children[cur], key=lambda c: (weight[c], -c))
+        length += float(np.linalg.norm(centres[nxt] - centres[cur]))
+        cur = nxt
+    return centres[cur] - centres[b]
+
+
+def finish_nodes(
+    trunk: Trunk,
+    clusters: BranchClusters,
+    centres: np.ndarray,
+    parent: np.ndarray,
+    reached: np.ndarray,
+    lead: LeadingBranches,
+    radius: np.ndarray,
+    points: np.ndarray,
+    *,
+    refine_trunk: bool = True,
+    tip_nodes: bool = True,
+    min_spur_length: float = 0.0,
+    place_forks: bool = True,
+) -> NodeSet:
+    """Add the foot, junction and tip nodes (see module docstring).
+
+    Parameters
+    ----------
+    trunk : Trunk
+    clusters : BranchClusters
+    centres : ndarray of shape (n, 3)
+        Trunk slice centres then cluster centres.
+    parent, reached : from the graph, after leading-branch merging (``lead.parent``).
+    lead : LeadingBranches
+    radius, points : ndarray of shape (n,)
+        Radius and input points per node.
+    refine_trunk, tip_nodes : bool
+    min_spur_length : float
+        Side spurs (leaf chains off a branch fork) shorter than this are folded into the fork, m.
+    place_forks : bool
+        Move each branch fork to where its side branch's axis meets its parent's axis.
+
+    Returns
+    -------
+    NodeSet
+    """
+    n_trunk = trunk.n_slices
+    n = len(centres)
+    parent = lead.parent.copy()
+    in_tree = reached.copy()
+    in_tree[:n_trunk] = True
+    xyz = [centres]
+    is_trunk = np.zeros(n, bool)
+    is_trunk[:n_trunk] = True
+    leading = lead.branch_of_node.copy()
+    radius = radius.astype(float).copy()
+    points = points.astype(np.int64).copy()
+    new = {"xyz": [], "parent": [], "trunk": [], "leading": [], "radius": [], "points": []}
+
+    def add(pos, par, trunk_node, k, r):
+        new["xyz"].append(pos)
+        new["parent"].append(par)
+        new["trunk"].append(trunk_node)
+        new["leading"].append(k)
+        new["radius"].append(r)
+        new["points"].append(0)
+        return n + len(new["xyz"]) - 1
+
+    axis, p0 = trunk.cylinder.axis, trunk.cylinder.point
+    t_slice = (trunk.centres - p0) @ axis
+    chain_t = list(t_slice)
+    chain_ids = list(range(n_trunk))
+    if refine_trunk:
+        t_foot = float((trunk.foot - p0) @ axis)
+        foot = add(trunk.foot, -1, True, 0, float(trunk.radii[0]))
+        chain_t.insert(0, t_foot)
+        chain_ids.insert(0, foot)
+        # Trunk polyline for placing junctions: foot and slice centres.
+        poly_t = np.concatenate([[t_foot], t_slice])
+        poly_xyz = np.vstack([trunk.foot, trunk.centres])
+        poly_r = np.concatenate([[trunk.radii[0]], trunk.radii])
+        members = in_tree & ~is_trunk
+        children = [[] for _ in range(n)]
+        for c in np.nonzero(members & (parent >= 0))[0]:
+            children[parent[c]].append(int(c))
+        height = (trunk.top - t_foot) / n_trunk  # the slice height
+        junctions: list[tuple[float, int]] = []
+        for b in lead.base_nodes:
+            s = int(parent[b])
+            mu = junction_height(trunk, centres[b], _direction(int(b), centres, children, points))
+            lo, hi = t_slice[s] - 2 * height, t_slice[s] + 2 * height
+            mu = float(np.clip(mu, max(lo, t_foot), min(hi, trunk.top)))
+            for tj, jid in junctions:
+                if abs(tj - mu) < _MERGE_JUNCTIONS:
+                    parent[b] = jid
+                    break
+            else:
+                pos = np.array([np.interp(mu, poly_t, poly_xyz[:, d]) for d in range(3)])
+                if mu > poly_t[-1]:
+                    pos = poly_xyz[-1] + (mu - poly_t[-1]) * axis
+                jid = add(pos, -1, True, 0, float(np.interp(mu, poly_t, poly_r)))
+                junctions.append((mu, jid))
+                parent[b] = jid
+        for tj, jid in junctions:
+            chain_t.append(tj)
+            chain_ids.append(jid)
+
+    order = np.argsort(np.asarray(chain_t), kind="stable")
+    chain = np.asarray(chain_ids, np.int64)[order]
+    total = n + len(new["xyz"])
+    parent = np.concatenate([parent, np.asarray(new["parent"], np.int64)]) if new["xyz"] else parent
+    is_trunk = np.concatenate([is_trunk, np.asarray(new["trunk"], bool)]) if new["xyz"] else is_trunk
+    in_tree = np.concatenate([in_tree, np.ones(len(new["xyz"]), bool)]) if new["xyz"] else in_tree
+    leading = np.concatenate([leading, np.asarray(new["leading"], np.int64)]) if new["xyz"] else leading
+    radius = np.concatenate([radius, np.asarray(new["radius"], float)]) if new["xyz"] else radius
+    points = np.concatenate([points, np.zeros(len(new["xyz"]), np.int64)]) if new["xyz"] else points
+    xyz = np.vstack([centres] + ([np.asarray(new["xyz"])] if new["xyz"] else []))
+
+    if refine_trunk and len(lead.base_nodes):
+        # Trunk nodes above the highest one carrying a branch are the last scaffolds' bases: fold them in.
+        carries = np.zeros(total, bool)
+        kids = np.nonzero(in_tree & ~is_trunk & (parent >= 0))[0]
+        carries[parent[kids]] = True
+        carrying = np.nonzero(carries[chain])[0]
+        if len(carrying):
+            top = int(carrying[-1])
+            for node in chain[top + 1 :]:
+                points[chain[top]] += points[node]
+                in_tree[node] = False
+            chain = chain[: top + 1]
+    parent[chain[0]] = -1
+    parent[chain[1:]] = chain[:-1]
+
+    if min_spur_length > 0:
+        _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_length)
+    if place_forks:
+        xyz = _place_forks(xyz, parent, in_tree, is_trunk, points)
+    if tip_nodes:
+        xyz, parent, is_trunk, leading, radius, points, in_tree = _add_tips(
+            clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree
+        )
+    return NodeSet(xyz, parent, is_trunk, leading, radius, points, in_tree, chain)
+
+
+def _walk(start, step, limit, xyz):
+    """Follow ``step(node)`` from ``start`` for about ``limit`` metres; returns the last node reached."""
+    cur, length = start, 0.0
+    while length < limit:
+        nxt = step(cur)
+        if nxt is None:
+            break
+        length += float(np.linalg.norm(xyz[nxt] - xyz[cur]))
+        cur = nxt
+    return cur
+
+
+def _closest_on_first(p, u, q, v):
+    """Parameter along line p + s*u of its closest approach to line q + t*v (u, v unit)."""
+    w = p - q
+    b = float(u @ v)
+    if abs(b) > 0.98:
+        return None
+    return float((b * (w @ v) - (w @ u)) / (1 - b * b))
+
+
+def _place_forks(xyz, parent, in_tree, is_trunk, points, reach: float = 0.15):
+    """Each branch fork moved to where its side branches' axes meet the parent's axis.
+
+    A fork node is the centre of whichever cluster holds the fork, up to half a cluster (several
+    cm) away from it. The parent axis is the line through the nodes ``reach`` upstream and
+    ``reach`` down the heaviest child; each side branch's axis is the line through its first
+    ``reach``; the fork goes to their closest approach on the parent axis, at most ``reach`` from
+    where it was.
+    """
+    n = len(parent)
+    members = in_tree & (parent >= 0)
+    children = [[] for _ in range(n)]
+    for c in np.nonzero(members)[0]:
+        children[parent[c]].append(int(c))
+    weight = points.astype(float).copy()
+    order = depth_order(parent, in_tree & ~is_trunk)
+    for v in order[::-1]:
+        if parent[v] >= 0:
+            weight[parent[v]] += weight[v]
+    heaviest = lambda v: max(children[v], key=lambda c: (weight[c], -c)) if children[v] else None  # noqa: E731
+    up = lambda v: int(parent[v]) if parent[v] >= 0 else None  # noqa: E731
+    out = xyz.copy()
+    for f in np.nonzero(in_tree & ~is_trunk)[0]:
+        if len(children[f]) < 2 or parent[f] < 0:
+            continue
+        main = heaviest(f)
+        a = xyz[_walk(int(f), up, reach, xyz)]
+        b = xyz[_walk(main, heaviest, reach, xyz)]
+        u = b - a
+        if np.linalg.norm(u) < 1e-6:
+            continue
+        u /= np.linalg.norm(u)
+        offsets = []
+        for c in children[f]:
+            if c == main:
+                continue
+            # Skip the side branch's first few cm: there its points are mixed with the parent's.
+            start = xyz[_walk(c, heaviest, 0.5 * reach, xyz)]
+            end = xyz[_walk(c, heaviest, 1.5 * reach, xyz)]
+            v = end - start
+            if np.linalg.norm(v) < 1e-6:
+                continue
+            v /= np.linalg.norm(v)
+            s = _closest_on_first(a, u, start, v)
+            if s is not None:
+                offsets.append(s)
+        if not offsets:
+            continue
+        s0 = float((xyz[f] - a) @ u)
+        s = float(np.clip(np.median(offsets), s0 - reach, s0 + reach))
+        out[f] = a + s * u
+    return out
+
+
+def _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_length) -> None:
+    """Fold leaf chains shorter than ``min_length`` into the branch fork they hang from (in place).
+
+    k-means slices a branch at arbitrary places, so a cluster on the flank of a branch can hang off
+    the path as a stub; every such stub is a false fork in the fork graph. Spurs are folded
+    shortest first and only while their fork keeps another child, so a real fork of two short
+    tips keeps its longer tip.
+    """
+    n = len(parent)
+    n_children = np.zeros(n, np.int64)
+    kids = np.nonzero(in_tree & (parent >= 0))[0]
+    np.add.at(n_children, parent[kids], 1)
+    leaves = np.nonzero(in_tree & ~is_trunk & (n_children == 0) & (parent >= 0))[0]
+    spurs = []
+    for leaf in leaves:
+        chain, length, cur = [int(leaf)], 0.0, int(leaf)
+        while True:
+            up = int(parent[cur])
+            length += float(np.linalg.norm(xyz[cur] - xyz[up]))
+            if up < 0 or is_trunk[up] or n_children[up] != 1:
+                break
+            chain.append(up)
+            cur = up
+        fork = int(parent[chain[-1]])
+        if fork >= 0 and not is_trunk[fork] and length < min_length:
+            spurs.append((length, chain, fork))
+    for length, chain, fork in sorted(spurs, key=lambda s: (s[0], s[1][0])):
+        if n_children[fork] < 2:
+            continue
+        for node in chain:
+            points[fork] += points[node]
+            points[node] = 0
+            in_tree[node] = False
+        n_children[fork] -= 1
+
+
+def _add_tips(clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree):
+    total = len(xyz)
+    has_child = np.zeros(total, bool)
+    kids = np.nonzero(in_tree & (parent >= 0))[0]
+    has_child[parent[kids]] = True
+    leaf = in_tree & ~is_trunk & ~has_child & (parent >= 0)
+    leaf[n_trunk + clusters.n_clusters :] = False
+    leaf_ids = np.nonzero(leaf)[0]
+    if len(leaf_ids) == 0 or clusters.n_clusters == 0:
+        return xyz, parent, is_trunk, leading, radius, points, in_tree
+    direction = xyz[leaf_ids] - xyz[parent[leaf_ids]]
+    direction /= np.maximum(np.linalg.norm(direction, axis=1), 1e-12)[:, None]
+    dir_of = np.zeros((total, 3))
+    dir_of[leaf_ids] = direction
+    node = n_trunk + clusters.cluster_of_point
+    on_leaf = leaf[node]
+    pts, nd = clusters.moved[on_leaf], node[on_leaf]
+    proj = ((pts - xyz[nd]) * dir_of[nd]).sum(axis=1)
+    far = np.full(total, -np.inf)
+    np.maximum.at(far, nd, proj)
+    # The far end: mean of the points within 1 cm of the furthest projection.
+    end = proj >= far[nd] - 0.01
+    cnt = np.bincount(nd[end], minlength=total).astype(float)
+    tip = np.column_stack([np.bincount(nd[end], pts[end, d], total) for d in range(3)])
+    ok = (cnt > 0) & (far > 0.01)
+    ids = np.nonzero(ok & leaf)[0]
+    tip = tip[ids] / cnt[ids, None]
+    m = len(ids)
+    return (
+        np.vstack([xyz, tip]),
+        np.concatenate([parent, ids]),
+        np.concatenate([is_trunk, np.zeros(m, bool)]),
+        np.concatenate([leading, leading[ids]]),
+        np.concatenate([radius, radius[ids]]),
+        np.concatenate([points, np.zeros(m, np.int64)]),
+        np.concatenate([in_tree, np.ones(m, bool)]),
+    )
