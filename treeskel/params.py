@@ -204,6 +204,11 @@ class GeometryParams(BaseModel):
     continuation_max_angle_deg: float = Field(
         45.0, ge=0, le=180, description="A fork's child deviating more than this from its parent never carries the parent's axis on."
     )
+    crown_base_length: float = Field(
+        0.25, ge=0, le=3,
+        description="Forks this close to the stem top, along the tree, still start leading branches (order 1), m: "
+        "where a stem ends in a co-dominant fork the trunk slices often stop a little below it.",
+    )
     into_crown_angle_deg: float = Field(
         120.0, ge=90, le=180, description="Radial angle from which a segment counts as pointing into the crown (30 deg past sideways)."
     )
@@ -221,7 +226,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # A meadow high-stem tree (Oeschberg-type crown: a stem of 1.6-1.8 m, a leader and 3-4 scaffolds):
     # scaffolds are meant to be thick, cuts are kept small, old trees are rejuvenated over years.
     "meadow_high_stem": dict(
-        min_diameter=0.01, max_cut_diameter=0.10, collar_offset=0.02, season_cap_share=0.25,
+        min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.10, collar_offset=0.02, season_cap_share=0.25,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, codominant_min_ratio=0.8, codominant_min_order=2,
         inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2,
@@ -233,7 +238,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # A central-leader (spindle / slender-spindle) tree: one dominant leader, every branch on it
     # well under half its diameter, smaller cuts, a lighter season.
     "central_leader": dict(
-        min_diameter=0.01, max_cut_diameter=0.06, collar_offset=0.02, season_cap_share=0.20,
+        min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.06, collar_offset=0.02, season_cap_share=0.20,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, codominant_min_ratio=0.75, codominant_min_order=1,
         inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2,
@@ -278,6 +283,7 @@ class PruningParams(BaseModel):
         "water_sprout/crowded 1.5, hanger 1: structural faults first, then light and rubbing, then fruit-wood tidying)."
     )
     min_diameter: float | None = _pf(0, 1, "Branches thinner at the cut are left alone, m (1 cm: below that the skeleton is unreliable and it is hand pruning).")
+    min_branch_length: float | None = _pf(0, 10, "Side pieces reaching less far than this are not judged, m (a k-means cluster on the parent's bark or a stub, not a branch a pruner would cut).")
     max_cut_diameter: float | None = _pf(0, 2, "No cut wider than this is proposed, m (large wounds on apple heal badly and decay: about 10 cm on old meadow trees, less on intensive ones).")
     collar_offset: float | None = _pf(0, 0.3, "Cut this far outside the parent's bark, m (Shigo: just outside the branch collar, 1-3 cm).")
     season_cap_share: float | None = _pf(0, 1, "Largest share of the crown's wood volume removed in one season (extension guidance: a quarter; a fifth on intensive trees).")
