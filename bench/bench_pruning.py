@@ -4,7 +4,9 @@ Two settings:
 
 - ``truth``: the generator's skeleton (radii removed) with the generator's point-to-node
   assignment, so the numbers isolate the geometry and pruning stages;
-- ``pipeline``: the whole method end to end (``treeskel.pipeline.run``) on the same clouds.
+- ``skeleton``: the skeleton stages 7-10 (``treeskel.pipeline.skeletonise``) on perfect preprocessing
+  (``treeskel.oracle``), then geometry and pruning: everything after the classifiers;
+- ``pipeline``: the whole method end to end (``treeskel.pipeline.run``, needs trained models).
 
 Seeds default to 2100-2111: none of them was looked at while the rules were written (development
 used seeds below 2000 and 2001-2005).
@@ -21,7 +23,7 @@ Scores
 
 Usage::
 
-    python bench/bench_pruning.py [--seeds 2100-2111] [--points 200000] [--mode truth|pipeline|both]
+    python bench/bench_pruning.py [--seeds 2100-2111] [--points 200000] [--mode truth,skeleton,pipeline]
 """
 
 from __future__ import annotations
@@ -123,11 +125,20 @@ def elevation_errors(est, truth_desc, span: float = 0.5) -> tuple[np.ndarray, in
     return np.array(errs), tried
 
 
-def pipeline_graph(tree):
-    """Run the pipeline; measure geometry here if the pipeline did not (nearest-node point assignment)."""
-    from treeskel.pipeline import run
+def pipeline_graph(tree, oracle: bool):
+    """Run the pipeline (or stages 7-10 on oracle preprocessing); measure geometry here if it did not.
 
-    res = run(tree.cloud)
+    Without the pipeline's own point-to-node assignment, points labelled trunk or leading branch go
+    to their nearest graph node.
+    """
+    from treeskel.pipeline import run, skeletonise
+
+    if oracle:
+        from treeskel.oracle import oracle_preprocess
+
+        res = skeletonise(tree.cloud, oracle_preprocess(tree))
+    else:
+        res = run(tree.cloud)
     g = res.graph
     if g.segments:
         return g
@@ -236,34 +247,32 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="2100-2111")
     ap.add_argument("--points", type=int, default=200_000)
-    ap.add_argument("--mode", choices=("truth", "pipeline", "both"), default="both")
+    ap.add_argument("--mode", default="truth,skeleton", help="comma list of truth, skeleton, pipeline")
     ap.add_argument("--profile", default="meadow_high_stem")
     args = ap.parse_args(argv)
     params = PruningParams(profile=args.profile)
-    rows: dict[str, list[dict]] = {"truth": [], "pipeline": []}
+    modes = args.mode.split(",")
+    rows: dict[str, list[dict]] = {m: [] for m in modes}
     for seed in parse_seeds(args.seeds):
         t0 = time.perf_counter()
         tree = make_tree(SynthParams(seed=seed, n_points=args.points))
         truth_desc = describe(tree.skeleton)
         line = f"seed {seed}: {len(tree.pruning_truth)} planted ({', '.join(d['kind'] for d in tree.pruning_truth)})"
-        if args.mode in ("truth", "both"):
-            t1 = time.perf_counter()
-            xyz = apply_transform(np.array(tree.skeleton.transform), tree.cloud.xyz)
-            g = measure(strip_radii(tree.skeleton), xyz, tree.point_node)
-            r = evaluate(g, tree, truth_desc, params, with_angles=False)
-            r["seconds"] = time.perf_counter() - t1
-            rows["truth"].append(r)
-            line += f"; truth {r['tp']}/{r['n_cand']} of {r['n_truth']} ({r['seconds']:.1f} s)"
-        if args.mode in ("pipeline", "both"):
+        for mode in modes:
             t1 = time.perf_counter()
             try:
-                g = pipeline_graph(tree)
-                r = evaluate(g, tree, truth_desc, params, with_angles=True)
-                r["seconds"] = time.perf_counter() - t1
-                rows["pipeline"].append(r)
-                line += f"; pipeline {r['tp']}/{r['n_cand']} of {r['n_truth']} ({r['seconds']:.1f} s)"
+                if mode == "truth":
+                    xyz = apply_transform(np.array(tree.skeleton.transform), tree.cloud.xyz)
+                    g = measure(strip_radii(tree.skeleton), xyz, tree.point_node)
+                else:
+                    g = pipeline_graph(tree, oracle=(mode == "skeleton"))
+                r = evaluate(g, tree, truth_desc, params, with_angles=(mode != "truth"))
             except Exception as err:  # a benchmark reports a failure and goes on
-                line += f"; pipeline failed: {type(err).__name__}: {err}"
+                line += f"; {mode} failed: {type(err).__name__}: {err}"
+                continue
+            r["seconds"] = time.perf_counter() - t1
+            rows[mode].append(r)
+            line += f"; {mode} {r['tp']}/{r['n_cand']} of {r['n_truth']} ({r['seconds']:.1f} s)"
         print(line + f" [{time.perf_counter() - t0:.1f} s]", flush=True)
     results = {name: summarise(name, r) for name, r in rows.items() if r}
     table(results)

@@ -110,6 +110,7 @@ def _finish(graph, topo, raw_segments, radius, counts, trunk, p: GeometryParams)
         topo, raw_segments, radius, counts, direction_span=p.direction_span,
         continuation_max_angle=p.continuation_max_angle_deg, into_crown_angle=p.into_crown_angle_deg,
         radial_min_offset=p.radial_min_offset, radial_max_elevation=p.radial_max_elevation_deg,
+        crown_base_length=p.crown_base_length,
     )
     nodes = [
         n.model_copy(update={"radius": float(radius[topo.index[n.id]]),

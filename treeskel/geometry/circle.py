@@ -123,7 +123,10 @@ def fit_circle(
     origin = uv.mean(axis=0)
     uv = uv - origin
     m = len(uv)
-    triples = np.stack([rng.choice(m, 3, replace=False) for _ in range(iterations)])
+    triples = rng.integers(0, m, size=(iterations, 3))
+    triples = triples[(triples[:, 0] != triples[:, 1]) & (triples[:, 0] != triples[:, 2]) & (triples[:, 1] != triples[:, 2])]
+    if len(triples) == 0:
+        return None
     centres, radii = _circumcircles(uv[triples[:, 0]], uv[triples[:, 1]], uv[triples[:, 2]])
     # The tolerance scales with the data's own width, never with a hypothesis' radius: otherwise
     # huge circles would win by swallowing everything within their wide band.

@@ -11,6 +11,8 @@ from treeskel.schema import Segment
 #: Children at least this share of the thickest child's diameter count as equally thick when
 #: choosing which one carries the parent's axis on (then the straightest does).
 CODOMINANT_SHARE = 0.8
+#: A child reaching less than this share of its longest sibling's reach never carries the axis on.
+CARRIER_MIN_REACH = 0.5
 
 
 def angle_between(a: np.ndarray, b: np.ndarray) -> float:
@@ -94,6 +96,7 @@ def radial_angle(topo: Topology, axis: tuple[np.ndarray, np.ndarray], base: np.n
 def measure_segments(
     topo: Topology, raw: list[RawSegment], radius: np.ndarray, n_points: np.ndarray, *, direction_span: float,
     continuation_max_angle: float, into_crown_angle: float, radial_min_offset: float, radial_max_elevation: float,
+    crown_base_length: float = 0.0,
 ) -> list[Segment]:
     """Measures of every segment; also fixes ``order`` and ``continues_parent`` on ``raw`` in place."""
     axis = trunk_axis(topo)
@@ -114,6 +117,17 @@ def measure_segments(
     # The carrier is chosen among the children within the continuation angle: of those nearly as
     # thick as the thickest (a co-dominant pair is a matter of direction, not of a few millimetres),
     # the straightest. A trunk node that the trunk itself continues through has no branch carrier.
+    # How far each node's subtree reaches beyond it, along the tree.
+    reach = np.zeros(len(topo.ids))
+    for k in np.argsort(-topo.depth, kind="stable"):
+        p = topo.parent[k]
+        if p >= 0:
+            reach[p] = max(reach[p], reach[k] + topo.depth[k] - topo.depth[p])
+    # Depth of the trunk node each branch node hangs from (its own depth on the trunk).
+    anchor_depth = np.zeros(len(topo.ids))
+    for k in np.argsort(topo.depth, kind="stable"):
+        p = topo.parent[k]
+        anchor_depth[k] = topo.depth[k] if (topo.is_trunk[k] or p < 0) else anchor_depth[p]
     order = {0: 0}
     for seg in raw[1:]:
         j = seg.junction
@@ -121,7 +135,13 @@ def measure_segments(
         trunk_goes_on = j >= 0 and topo.is_trunk[j] and any(topo.is_trunk[c] for c in topo.children[j])
         best = None
         if j >= 0 and not trunk_goes_on:
-            ok = [s for s in siblings if (jangle[s.id] or 0.0) <= continuation_max_angle]
+            # A side piece reaching much less far than its siblings is a stub or a cluster on the
+            # parent's bark, never the parent's continuation, however thick its fitted radius; and
+            # a branch whose other children are all stubs simply goes on, whatever the kink.
+            longest = max(reach[s.chain[0]] for s in siblings)
+            ok = [s for s in siblings if reach[s.chain[0]] >= CARRIER_MIN_REACH * longest]
+            if len(ok) > 1:
+                ok = [s for s in ok if (jangle[s.id] or 0.0) <= continuation_max_angle]
             if ok:
                 thickest = max(radius[s.chain[0]] for s in ok)
                 near = [s for s in ok if radius[s.chain[0]] >= CODOMINANT_SHARE * thickest]
@@ -129,6 +149,8 @@ def measure_segments(
         seg.continues_parent = best is seg
         if seg.parent_segment is None or seg.parent_segment == 0 or (j >= 0 and topo.is_trunk[j]):
             seg.order = 1
+        elif j >= 0 and topo.depth[j] - anchor_depth[j] < crown_base_length:
+            seg.order = 1  # a fork at the crown base: the stem ended just below it, these are scaffolds
         else:
             parent_order = order.get(seg.parent_segment, 1)
             seg.order = parent_order if seg.continues_parent else parent_order + 1

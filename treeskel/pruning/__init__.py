@@ -86,7 +86,7 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
         if sid == 0 or seg.continues_parent:
             continue
         lat = ctx.lateral(sid)
-        if lat is not None:
+        if lat is not None and ctx.reach(sid) >= p.min_branch_length:
             lats[sid] = lat
     hits: dict[int, list[RuleHit]] = {}
     for name in p.rules:

@@ -115,6 +115,14 @@ class Context:
             base_diameter=float(2 * self.radius[self.chain[sid][0]]),
         )
 
+    def reach(self, sid: int) -> float:
+        """How far the subtree of segment ``sid`` reaches beyond its junction, along the tree, m."""
+        s = self.segments[sid]
+        if s.junction_node is None:
+            return 0.0
+        j = self.topo.index[s.junction_node]
+        return float(self.topo.depth[self.removed(sid)].max() - self.topo.depth[j])
+
     # -- what a cut removes ------------------------------------------------------------------
     def removed(self, sid: int) -> list[int]:
         return self.topo.subtree(self.chain[sid][0])
@@ -122,17 +130,42 @@ class Context:
     def removed_volume(self, sid: int) -> float:
         return float(self.edge_volume[self.removed(sid)].sum())
 
+    def parent_line(self, lat: Lateral, span: float = 0.6) -> list[int]:
+        """Node indices of the parent's axis around a junction: back toward the root and on along
+        the branch (or trunk) that carries the parent on, about ``span`` each way."""
+        t = self.topo
+        back, k, d = [lat.junction], lat.junction, 0.0
+        while d < span and t.parent[k] >= 0:
+            d += float(np.linalg.norm(t.pos[k] - t.pos[t.parent[k]]))
+            k = int(t.parent[k])
+            back.append(k)
+        fwd, k, d = [], lat.junction, 0.0
+        while d < span:
+            if t.is_trunk[k]:
+                nxt = [c for c in t.children[k] if t.is_trunk[c]]
+            else:
+                sid = self.seg_of[k]
+                cont = self.continuation.get(int(sid)) if k == self.chain[int(sid)][-1] else None
+                nxt = [self.chain[cont][0]] if cont is not None else [c for c in t.children[k] if self.seg_of[c] == sid]
+            if not nxt:
+                break
+            d += float(np.linalg.norm(t.pos[nxt[0]] - t.pos[k]))
+            k = nxt[0]
+            fwd.append(k)
+        return back[::-1] + fwd
+
     def cut(self, lat: Lateral, collar_offset: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Cut point and direction (levelled frame) and the diameter there.
 
-        The branch leaves the parent's bark about ``r_parent / sin(junction angle)`` along its axis
-        from the junction (capped for very narrow angles); the cut sits ``collar_offset`` beyond.
+        The cut is the first point along the branch that is ``collar_offset`` outside the parent's
+        bark (distance to the parent's centre line above the parent's radius plus the offset), so a
+        junction node placed a little off the true fork does not move the cut into the parent's
+        wood. Without such a point (a lost parent line), the branch is taken to leave the bark
+        ``r_parent / sin(junction angle)`` from the junction.
         """
         t = self.topo
-        rp = self.radius[lat.junction]
-        sin = np.sin(np.radians(max(lat.junction_angle, 1.0)))
-        d = min(rp / max(sin, 0.35), 3 * rp) + collar_offset
         nodes = lat.axis_nodes
+        d = self._exit_distance(lat, collar_offset)
         p = t.path_point(lat.junction, nodes, d)
         q = t.path_point(lat.junction, nodes, d + 0.02)
         direction = q - p
@@ -144,6 +177,35 @@ class Context:
         r_along = np.concatenate([[self.radius[nodes[0]]], self.radius[nodes]])
         diameter = float(2 * np.interp(d, s, r_along))
         return p, direction, diameter
+
+    def _exit_distance(self, lat: Lateral, collar_offset: float, step: float = 0.005) -> float:
+        t = self.topo
+        rp = self.radius[lat.junction]
+        sin = np.sin(np.radians(max(lat.junction_angle, 1.0)))
+        fallback = min(rp / max(sin, 0.35), 3 * rp) + collar_offset
+        line = self.parent_line(lat)
+        if len(line) < 2:
+            return fallback
+        a, b = t.pos[line[:-1]], t.pos[line[1:]]
+        ra, rb = self.radius[line[:-1]], self.radius[line[1:]]
+        path = np.vstack([t.pos[lat.junction][None], t.pos[lat.axis_nodes]])
+        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        total = float(seg.sum())
+        s = np.arange(0.0, min(total, AXIS_SPAN), step)
+        if len(s) == 0:
+            return fallback
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        j = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+        f = ((s - cum[j]) / np.maximum(seg[j], 1e-12))[:, None]
+        q = path[j] + f * (path[j + 1] - path[j])
+        ab = b - a
+        tt = np.clip(np.einsum("qkd,kd->qk", q[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+        near = a[None] + tt[..., None] * ab[None]
+        dist = np.linalg.norm(q[:, None, :] - near, axis=2)
+        k = np.argmin(dist, axis=1)
+        r_here = (ra[k] + tt[np.arange(len(q)), k] * (rb[k] - ra[k]))
+        out = np.flatnonzero(dist[np.arange(len(q)), k] >= r_here + collar_offset)
+        return float(s[out[0]]) if len(out) else fallback
 
     def to_input(self, p: np.ndarray, direction: np.ndarray) -> tuple[tuple, tuple]:
         """Levelled-frame point and direction back to the input frame."""
