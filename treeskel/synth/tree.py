@@ -21,7 +21,14 @@ from treeskel.synth.architecture import (
 from treeskel.synth.crown import DEFECT_KINDS, design
 from treeskel.synth.params import SynthParams
 from treeskel.synth.surface import build_segments, sample, segment_areas
-from treeskel.synth.truth import index_skeleton, pruning_truth, reference_graph, skeleton_graph, trunk_diameter
+from treeskel.synth.truth import (
+    index_skeleton,
+    pruning_truth,
+    reference_graph,
+    segment_table,
+    skeleton_graph,
+    trunk_diameter,
+)
 
 # share of sampled bark expected to fall inside other tubes at forks (removed), plus slack
 _INSIDE_SLACK = 1.10
@@ -55,6 +62,7 @@ class SynthTree:
             "trunk_diameter_05": self.trunk_diameter_05,
             "trunk_diameter_13": self.trunk_diameter_13,
             "pruning": self.pruning_truth,
+            "segments": segment_table(self.skeleton, self.reference, self.ground_transform),
             "point_kinds": list(scene.POINT_KINDS),
             "major_definition": {
                 "min_base_radius": MAJOR_MIN_RADIUS,

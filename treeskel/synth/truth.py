@@ -159,6 +159,42 @@ def reference_graph(skeleton: TreeGraph) -> TreeGraph:
     )
 
 
+def segment_table(skeleton: TreeGraph, reference: TreeGraph, G: np.ndarray) -> list[dict]:
+    """True geometry of every branch segment (reference edge: fork to fork or fork to tip).
+
+    ``length`` follows the skeleton path; ``elevation_deg`` and ``azimuth_deg`` are of the chord in
+    the levelled frame (azimuth counter-clockwise from the levelled +x axis); ``base_diameter`` is
+    taken 5 cm past the first node after the start fork (for a branch: past where it leaves the
+    parent's bark), ``tip_diameter`` at the end node.
+    """
+    nodes = skeleton.node_index()
+    parent = {e.target: e.source for e in skeleton.edges}
+    xyz = {i: _apply(G, np.asarray(n.xyz)[None])[0] for i, n in nodes.items()}
+    out = []
+    for e in reference.edges:
+        path = [e.target]
+        while path[-1] != e.source:
+            path.append(parent[path[-1]])
+        path = path[::-1]
+        pts = np.array([xyz[i] for i in path])
+        rad = np.array([nodes[i].radius or 0.0 for i in path])
+        s = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+        chord = pts[-1] - pts[0]
+        out.append({
+            "source": e.source,
+            "target": e.target,
+            "kind": nodes[e.target].kind,
+            "leading_branch": nodes[e.target].leading_branch,
+            "length": float(s[-1]),
+            "elevation_deg": float(np.degrees(np.arctan2(chord[2], np.hypot(chord[0], chord[1])))),
+            "azimuth_deg": float(np.degrees(np.arctan2(chord[1], chord[0])) % 360),
+            # the start fork's radius is the parent's: measure from the next node on
+            "base_diameter": float(2 * np.interp(min(s[1] + 0.05, s[-1]), s[1:], rad[1:])),
+            "tip_diameter": float(2 * rad[-1]),
+        })  # fmt: skip
+    return out
+
+
 def trunk_diameter(trunk, height: float) -> float:
     """Diameter (twice the mean radius) of the trunk tube where its axis crosses ``height`` (local z)."""
     z = trunk.pts[:, 2]
