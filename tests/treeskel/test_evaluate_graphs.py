@@ -104,6 +104,7 @@ def test_moved_fork_drops_the_node_score_of_its_branch(skeleton, reference):
     fork = next(i for i in forks(skeleton) if skeleton.nodes[i].leading_branch == 2)
     s = verify_graph(moved(skeleton, fork, (0.08, 0, 0)), reference)
     assert fork in s.unmatched_reference
+    assert s.failed_edges and all(f.reason == "unmatched end" and fork in (f.source, f.target) for f in s.failed_edges)
     by = {g.group: g for g in s.groups}
     assert by["LB 2"].nodes_true_pct < 100 and by["LB 2"].edges_true_pct < 100
     assert by["LB 1"].nodes_true_pct == 100 and by["LB 1"].edges_true_pct == 100
@@ -124,6 +125,7 @@ def test_removed_edge_drops_edges_not_nodes(skeleton, reference):
     s = verify_graph(broken, reference)
     assert s.overall.nodes_true_pct == 100
     assert s.overall.edges_true_pct < 100 and s.overall.edges_length_weighted_pct < 100
+    assert [(f.reason, f.group, f.computed_hops) for f in s.failed_edges] == [("not joined directly", "LB 1", None)]
 
 
 def test_rewired_edge_drops_edges_not_nodes(skeleton, reference):
@@ -137,6 +139,7 @@ def test_rewired_edge_drops_edges_not_nodes(skeleton, reference):
     s = verify_graph(rewired, reference)
     assert s.overall.nodes_true_pct == 100
     assert s.overall.edges_true_pct < 100
+    assert {f.reason for f in s.failed_edges} == {"not joined directly"} and all(f.computed_hops > 1 for f in s.failed_edges)
 
 
 def test_missing_branch_fails_its_group_only(skeleton, reference):

@@ -39,7 +39,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from treeskel.evaluate.params import EvalParams
-from treeskel.evaluate.report import GraphScores, GroupScore, NodeMatch, pct
+from treeskel.evaluate.report import EdgeFailure, GraphScores, GroupScore, NodeMatch, pct
 from treeskel.schema.graph import Edge, LeadingBranch, Node, TreeGraph
 
 _UNMATCHED_COST = 1e9
@@ -301,6 +301,21 @@ def match_nodes(ref: ForkGraph, comp: ForkGraph, params: EvalParams) -> dict[int
     return match
 
 
+def _hops(fg: ForkGraph, a: int, b: int) -> int | None:
+    """Fork-graph edges on the shortest path from a to b, None when not connected."""
+    dist = {a: 0}
+    queue = deque([a])
+    while queue:
+        u = queue.popleft()
+        if u == b:
+            return dist[u]
+        for w in fg.neighbours(u):
+            if w not in dist:
+                dist[w] = dist[u] + 1
+                queue.append(w)
+    return None
+
+
 def _group_of(node: Node) -> tuple[int, str, int | None]:
     if node.leading_branch is None:
         return (0, "trunk", None)
@@ -332,6 +347,7 @@ def verify_graph(computed: TreeGraph, reference: TreeGraph, params: EvalParams |
     ref = fork_graph(reference, contract=params.contract_reference, spur_length=params.spur_length)
     match = match_nodes(ref, comp, params)
     comp_edges = {frozenset((ch.a, ch.b)) for ch in comp.chains}
+    failures: list[EdgeFailure] = []
 
     groups: dict[tuple[int, str, int | None], dict[str, float]] = {}
 
@@ -350,6 +366,14 @@ def verify_graph(computed: TreeGraph, reference: TreeGraph, params: EvalParams |
         far = ch.a if (da < 0 <= db) or (min(da, db) >= 0 and da > db) else ch.b
         owner = ref.nodes[far]
         ok = ch.a in match and ch.b in match and frozenset((match[ch.a], match[ch.b])) in comp_edges
+        if not ok:
+            near = ch.b if far == ch.a else ch.a
+            both = ch.a in match and ch.b in match
+            failures.append(EdgeFailure(
+                source=ref.nodes[near].id, target=ref.nodes[far].id, group=_group_of(owner)[1],
+                reason="not joined directly" if both else "unmatched end",
+                computed_hops=_hops(comp, match[ch.a], match[ch.b]) if both else None,
+            ))
         b = bucket(_group_of(owner))
         b["e"] += 1
         b["et"] += ok
@@ -380,4 +404,5 @@ def verify_graph(computed: TreeGraph, reference: TreeGraph, params: EvalParams |
         groups=[score(name, lb, groups[key]) for key in sorted(groups) for _, name, lb in [key]],
         matches=matches,
         unmatched_reference=[node.id for r, node in enumerate(ref.nodes) if r not in match],
+        failed_edges=failures,
     )

@@ -54,6 +54,19 @@ class NodeMatch(BaseModel):
     distance: float = Field(ge=0, description="m")
 
 
+class EdgeFailure(BaseModel):
+    """A reference edge that was not verified, and why (for finding what to fix)."""
+
+    model_config = _MODEL
+    source: int = Field(description="Reference node id, end nearer the root.")
+    target: int = Field(description="Reference node id, other end.")
+    group: str
+    reason: str = Field(description="'unmatched end' or 'not joined directly'.")
+    computed_hops: int | None = Field(
+        default=None, description="Fork-graph edges between the two partners (None: not connected or an end unmatched)."
+    )
+
+
 class GraphScores(BaseModel):
     """Node and edge verification, overall and per leading branch."""
 
@@ -65,6 +78,7 @@ class GraphScores(BaseModel):
     groups: list[GroupScore] = Field(description="Trunk first, then leading branches by id.")
     matches: list[NodeMatch]
     unmatched_reference: list[int] = Field(description="Reference node ids with no true match.")
+    failed_edges: list[EdgeFailure] = Field(default_factory=list, description="Reference edges not verified.")
 
 
 class ClassAccuracy(BaseModel):
@@ -203,6 +217,14 @@ def format_report(report: EvaluationReport) -> str:
             f"{s.group:<8} {s.n_nodes:>7} {_f(s.nodes_true_pct):>10} {s.n_edges:>7} {_f(s.edges_true_pct):>10} "
             f"{_f(s.edges_length_weighted_pct):>10}"
         )
+    if g.failed_edges:
+        unmatched = sum(f.reason == "unmatched end" for f in g.failed_edges)
+        out.append(
+            f"failed edges: {len(g.failed_edges)} ({unmatched} with an unmatched end, "
+            f"{len(g.failed_edges) - unmatched} with matched ends not joined directly)"
+        )
+    if g.unmatched_reference:
+        out.append("unmatched reference nodes: " + ", ".join(map(str, g.unmatched_reference)))
     p = report.points
     if p is not None:
         names = [c.name for c in p.classes]
