@@ -29,7 +29,7 @@ import numpy as np
 
 from treeskel.cloud import Cloud
 from treeskel.errors import CloudReadError, CloudWriteError, TreeskelError
-from treeskel.io import las, ply, xyz
+from treeskel.io import las, las_header, ply, ply_header, xyz
 from treeskel.io._base import DEFAULT_MAX_POINTS, UNIT_SCALES, HeaderInfo, display_name, file_size
 
 __all__ = ["DEFAULT_MAX_POINTS", "FORMATS", "HeaderInfo", "detect_format", "read", "read_header", "write"]
@@ -95,10 +95,10 @@ def detect_format(path: str | os.PathLike) -> str:
             head = f.read(SNIFF_BYTES)
     except OSError as err:
         raise CloudReadError(f"{name}: cannot open ({err.strerror or err})") from None
-    if ply.sniff(head):
+    if ply_header.sniff(head):
         found = "ply"
-    elif las.sniff(head):
-        found = "laz" if las.is_compressed(head) else "las"
+    elif las_header.sniff(head):
+        found = "laz" if las_header.is_compressed(head) else "las"
     elif xyz.sniff(head):
         found = "xyz"
     else:
@@ -132,8 +132,8 @@ def _guarded(path: str, call: Callable):
         raise CloudReadError(f"{name}: {err}") from err
     except MemoryError:
         raise CloudReadError(f"{name}: not enough memory to read this file") from None
-    except (KeyboardInterrupt, SystemExit, GeneratorExit):
-        raise
+    except (KeyboardInterrupt, SystemExit, GeneratorExit, NameError, ImportError, AttributeError):
+        raise  # interrupts, and programming errors that no file content can cause
     except BaseException as err:  # lazrs reports corrupt chunks as a pyo3 PanicException (a BaseException)
         detail = " ".join(str(err).split())[:200] or type(err).__name__
         raise CloudReadError(f"{name}: corrupt or unreadable file ({detail})") from err

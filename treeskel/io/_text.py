@@ -17,6 +17,9 @@ import numpy as np
 from treeskel.errors import CloudReadError
 
 BLOCK_BYTES = 8 << 20
+# No point row is this long; a longer "line" is binary data or a hostile file (and would make the
+# block reader re-copy a growing buffer).
+MAX_LINE_BYTES = 1 << 20
 # Commas, semicolons and tabs all separate values; np.fromstring only needs one separator.
 _TO_SPACE = bytes.maketrans(b",;\t\r", b"    ")
 
@@ -74,6 +77,8 @@ def iter_rows(
             buf = tail + chunk
             cut = buf.rfind(b"\n")
             if cut < 0:
+                if len(buf) > MAX_LINE_BYTES:
+                    raise CloudReadError(f"{name}: line {line_no} is longer than {MAX_LINE_BYTES:,} bytes")
                 tail = buf
                 continue
             block, tail = buf[: cut + 1], buf[cut + 1 :]
