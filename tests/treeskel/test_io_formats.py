@@ -198,3 +198,23 @@ def test_detect_format_by_content(tmp_path):
     # A LAS extension on LAZ content is the same family: accepted.
     (tmp_path / "a.las").write_bytes((tmp_path / "a.laz").read_bytes())
     assert io.read(tmp_path / "a.las").source.format == "laz"
+
+
+def test_ply_uniform_triangles_before_vertices(tmp_path):
+    faces = np.zeros(1000, dtype=[("k", "u1"), ("v", "<i4", (3,)), ("flag", "u1")])
+    faces["k"] = 3
+    lines = ["element face 1000", "property list uchar int vertex_indices", "property uchar flag", "element vertex 3"]
+    lines += [f"property double {k}" for k in "xyz"]
+    cloud = io.read(_ply(tmp_path / "tri.ply", lines, faces.tobytes() + PTS.astype("<f8").tobytes()))
+    np.testing.assert_array_equal(cloud.xyz, PTS)
+
+
+def test_text_without_line_breaks_is_refused(tmp_path, monkeypatch):
+    from treeskel.io import _text
+
+    monkeypatch.setattr(_text, "MAX_LINE_BYTES", 1000)
+    monkeypatch.setattr(_text, "BLOCK_BYTES", 500)
+    path = tmp_path / "one_line.xyz"
+    path.write_bytes(b"1 2 3\n" + b"4 " * 5000)
+    with pytest.raises(CloudReadError, match="longer than 1,000 bytes"):
+        io.read(path)
