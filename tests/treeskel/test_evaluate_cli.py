@@ -146,3 +146,18 @@ def test_console_script_help():
     if "ModuleNotFoundError: No module named 'treeskel.cli." in proc.stderr:
         pytest.skip("another command module of the CLI is not written yet")
     assert proc.returncode == 0 and "REFERENCE.json" in proc.stdout
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_a_saved_synthetic_truth_scores_100_from_its_files(run, tmp_path, compress):
+    synth = pytest.importorskip("treeskel.synth")
+    tree = synth.make_tree(synth.SynthParams(seed=5, n_points=20_000))
+    d = synth.save_truth(tree, tmp_path / "truth", compress=compress)
+    labels = d / ("labels.npz" if compress else "labels.npy")
+    out_json = tmp_path / "scores.json"
+    code, out, err = run("evaluate", str(d / "skeleton.json"), str(d / "reference_graph.json"), "--labels", str(labels),
+                         "--truth-labels", str(labels), "--skeleton-reference", str(d / "skeleton.json"), "--json", str(out_json))
+    assert code == 0, err
+    report = json.loads(out_json.read_text())
+    assert report["graph"]["overall"]["nodes_true_pct"] == report["graph"]["overall"]["edges_true_pct"] == 100
+    assert report["points"]["overall_accuracy"] == 100 and report["skeleton"]["f1"] == 100
