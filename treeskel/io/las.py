@@ -117,7 +117,7 @@ def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
     facts["bounds"] = [list(info.bounds[0]), list(info.bounds[1])] if info.bounds else None
     return finish_cloud(
         name, xyz, rgb=rgb, intensity=intensity, extra=extra, fmt=info.format, path=os.fspath(path),
-        units=units, header=facts, min_points=min_points, check_finite=False,
+        units=units, header=facts, min_points=min_points,
     )  # fmt: skip
 
 
