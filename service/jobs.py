@@ -7,7 +7,7 @@ the running delivery wrote when it took the job.
 
 Keys (under the settings' prefix): ``job:<id>`` (hash), ``job:<id>:attempts`` (list of JSON),
 ``jobs:<owner>`` (sorted by creation), ``inflight:<owner>`` (set), ``reuse:<owner>:<sha>:<params>``,
-``idem:<owner>:<key>``, ``lease:<id>``, ``stats:*``.
+``idem:<owner>:<key>``, ``lease:<id>``, ``running`` (set), ``stats:*``.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ return {'created', ARGV[1]}
 """
 
 _TRANSITION = """
--- KEYS: job, stats, inflight ; ARGV: allowed states (space separated), token ('' = any), new state ('' = keep), fields...
+-- KEYS: job, stats, inflight, running ; ARGV: allowed states (space separated), token ('' = any), new state ('' = keep), fields...
 local st = redis.call('HGET', KEYS[1], 'state')
 if not st then return 0 end
 if not string.find(' ' .. ARGV[1] .. ' ', ' ' .. st .. ' ', 1, true) then return 0 end
@@ -78,8 +78,10 @@ if ARGV[3] ~= '' and ARGV[3] ~= st then
   redis.call('HSET', KEYS[1], 'state', ARGV[3])
   redis.call('HINCRBY', KEYS[2], st, -1)
   redis.call('HINCRBY', KEYS[2], ARGV[3], 1)
+  local id = redis.call('HGET', KEYS[1], 'id')
+  if ARGV[3] == 'running' then redis.call('SADD', KEYS[4], id) else redis.call('SREM', KEYS[4], id) end
   if ARGV[3] == 'succeeded' or ARGV[3] == 'failed' or ARGV[3] == 'cancelled' then
-    redis.call('SREM', KEYS[3], redis.call('HGET', KEYS[1], 'id'))
+    redis.call('SREM', KEYS[3], id)
   end
 end
 return 1
@@ -156,7 +158,7 @@ class Jobs:
         flat = []
         for k, v in fields.items():
             flat += [k, v if isinstance(v, str) else json.dumps(v) if isinstance(v, (dict, list)) else repr(v) if isinstance(v, float) else str(v)]
-        keys = [self.job_key(rec["id"]), self._stats(), self.s.key("inflight", rec["owner"])]
+        keys = [self.job_key(rec["id"]), self._stats(), self.s.key("inflight", rec["owner"]), self.s.key("running")]
         return bool(self._transition(keys=keys, args=[" ".join(allowed), token, new_state, *flat]))
 
     def cancel(self, rec: dict[str, str]) -> bool:
@@ -170,6 +172,7 @@ class Jobs:
         pipe.delete(self.job_key(job_id), self.job_key(job_id) + ":attempts", self.s.key("lease", job_id))
         pipe.zrem(self.s.key("jobs", owner), job_id)
         pipe.srem(self.s.key("inflight", owner), job_id)
+        pipe.srem(self.s.key("running"), job_id)
         pipe.hincrby(self._stats(), rec["state"], -1)
         pipe.execute()
         # Only forget the reuse entry if it still points at this job (a newer job may own it).
@@ -194,20 +197,34 @@ class Jobs:
         if self.r.get(key) == token:
             self.r.delete(key)
 
+    def orphaned(self) -> list[str]:
+        """Running jobs whose lease lapsed: their worker died. Each is returned to one caller only for a while."""
+        found = []
+        for job_id in self.r.smembers(self.s.key("running")):
+            if self.r.exists(self.s.key("lease", job_id)):
+                continue
+            if self.r.hget(self.job_key(job_id), "state") != "running":
+                self.r.srem(self.s.key("running"), job_id)
+                continue
+            if self.r.set(self.s.key("requeued", job_id), "1", nx=True, ex=max(2 * self.s.lease_seconds, 10)):
+                found.append(job_id)
+        return found
+
     def count_delivery(self, job_id: str, attempt: dict[str, Any]) -> int:
         pipe = self.r.pipeline()
         pipe.hincrby(self.job_key(job_id), "deliveries", 1)
         pipe.rpush(self.job_key(job_id) + ":attempts", json.dumps(attempt))
         return int(pipe.execute()[0])
 
-    def end_attempt(self, job_id: str, outcome: str) -> None:
-        """Record how the latest attempt ended (for operators and the exactly-once tests)."""
+    def end_attempt(self, job_id: str, token: str, outcome: str) -> None:
+        """Record how the attempt with ``token`` ended (for operators and the exactly-once tests)."""
         key = self.job_key(job_id) + ":attempts"
-        last = self.r.lindex(key, -1)
-        if last is not None:
-            entry = json.loads(last)
-            entry.update(outcome=outcome, ended_at=time.time())
-            self.r.lset(key, -1, json.dumps(entry))
+        for i, raw in enumerate(self.r.lrange(key, 0, -1)):
+            entry = json.loads(raw)
+            if entry.get("token") == token:
+                entry.update(outcome=outcome, ended_at=time.time())
+                self.r.lset(key, i, json.dumps(entry))
+                return
 
     def record_success_stats(self, seconds: float, n_points: int) -> None:
         pipe = self.r.pipeline()

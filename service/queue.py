@@ -28,7 +28,9 @@ def celery_config(s: Settings) -> dict[str, Any]:
     """
     return {
         "broker_url": s.redis_url,
-        "broker_transport_options": {"visibility_timeout": s.visibility_timeout, "global_keyprefix": s.key_prefix + ":"},
+        "broker_transport_options": {"visibility_timeout": s.visibility_timeout, "global_keyprefix": s.key_prefix + ":",
+                                     # look for messages of vanished workers every 10 s (default: 100 s)
+                                     "unacked_restore_interval": 10, "unacked_restore_throttle": 1},
         "broker_connection_retry_on_startup": True,
         "task_default_queue": s.queue,
         "task_acks_late": True,

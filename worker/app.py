@@ -7,7 +7,8 @@ processes are recycled after ``worker_max_tasks_per_child`` jobs. Prefork (not `
 makes the soft and hard time limits work, and lets the parent survive a job that kills its process.
 
 The parent process also writes a heartbeat key to Redis (``<prefix>:worker:<hostname>``, expiring
-after three periods); ``/readyz`` counts workers by those keys.
+after three periods; ``/readyz`` counts workers by those keys) and re-sends jobs whose worker
+vanished (their lease lapsed) instead of waiting for the broker's visibility timeout.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ import redis  # noqa: E402
 from celery import Celery  # noqa: E402
 from celery.signals import worker_ready, worker_shutdown  # noqa: E402
 
-from service.queue import celery_config  # noqa: E402
+from service.jobs import Jobs  # noqa: E402
+from service.queue import TASK_NAME, celery_config  # noqa: E402
 from service.settings import get_settings  # noqa: E402
 
 settings = get_settings()
@@ -37,11 +39,13 @@ _stop = threading.Event()
 
 def _heartbeat(hostname: str) -> None:
     r = redis.Redis.from_url(settings.redis_url, decode_responses=True)
+    jobs = Jobs(r, settings)
     key = settings.key("worker", hostname)
     period = settings.worker_heartbeat_seconds
     while not _stop.is_set():
         try:
             r.set(key, str(os.getpid()), ex=3 * period)
+            _requeue_orphans(jobs)
         except redis.RedisError:
             pass  # Redis is away for a moment; the key lapses and /readyz says so
         _stop.wait(period)
@@ -49,6 +53,17 @@ def _heartbeat(hostname: str) -> None:
         r.delete(key)
     except redis.RedisError:
         pass
+
+
+def _requeue_orphans(jobs: Jobs) -> None:
+    """Send again the jobs whose worker vanished (lease lapsed while running).
+
+    Without this, such a job would wait for the broker's visibility timeout (longer than the
+    longest job). The lease and the attempt token keep a job from finishing twice, so a message
+    that comes back later as well is harmless.
+    """
+    for job_id in jobs.orphaned():
+        app.send_task(TASK_NAME, args=[job_id], queue=settings.queue)
 
 
 @worker_ready.connect

@@ -42,6 +42,10 @@ class JobCancelled(Exception):
     """The job was cancelled or deleted while it ran."""
 
 
+class JobSuperseded(Exception):
+    """Another attempt took the job over (this one lost its lease): stop, and leave its files alone."""
+
+
 def _jobs() -> Jobs:
     if "jobs" not in _services:
         r = redis.Redis.from_url(settings.redis_url, decode_responses=True, health_check_interval=30)
@@ -86,7 +90,10 @@ class _Progress:
         ok = self.jobs.transition(self.rec, ("running",), token=self.token, stage=stage,
                                   progress=f"{min(max(float(fraction), 0.0), 1.0):.4f}")
         if not ok:
-            raise JobCancelled(self.rec["id"])
+            current = self.jobs.get(self.rec["id"])
+            if current is None or current.get("state") == "cancelled":
+                raise JobCancelled(self.rec["id"])
+            raise JobSuperseded(self.rec["id"])
 
 
 class JobTask(app.Task):
@@ -99,7 +106,7 @@ class JobTask(app.Task):
                 jobs.transition(rec, ("queued", "running"), "failed", finished_at=time.time(),
                                 problem=problem("time-limit", "The job took too long",
                                                 f"killed after the hard time limit of {settings.hard_time_limit} s", 422))
-                jobs.end_attempt(rec["id"], "hard-time-limit")
+                jobs.end_attempt(rec["id"], rec.get("attempt_token", ""), "hard-time-limit")
 
 
 @app.task(name=TASK_NAME, base=JobTask, bind=True)
@@ -118,21 +125,21 @@ def run_job(self, job_id: str) -> str:
     try:
         return _attempt(jobs, rec, token)
     except SoftTimeLimitExceeded:  # the limit struck outside the pipeline call (e.g. while importing it)
-        _fail(jobs, rec, problem("time-limit", "The job took too long",
+        _fail(jobs, rec, token, problem("time-limit", "The job took too long",
                                  f"stopped after the soft time limit of {settings.soft_time_limit} s"), "soft-time-limit")
         return "failed"
     except Exception as err:
         log.exception("job %s failed outside the pipeline", job_id)
-        _fail(jobs, rec, problem("internal-error", "Internal error", f"{type(err).__name__}: {err}", 500), "error")
+        _fail(jobs, rec, token, problem("internal-error", "Internal error", f"{type(err).__name__}: {err}", 500), "error")
         return "failed"
     finally:
         lease.stopped.set()
         jobs.release_lease(job_id, token)
 
 
-def _fail(jobs: Jobs, rec: dict[str, str], body: dict[str, Any], outcome: str) -> None:
+def _fail(jobs: Jobs, rec: dict[str, str], token: str, body: dict[str, Any], outcome: str) -> None:
     if jobs.transition(rec, ("queued", "running"), "failed", finished_at=time.time(), problem=body):
-        jobs.end_attempt(rec["id"], outcome)
+        jobs.end_attempt(rec["id"], token, outcome)
 
 
 def _attempt(jobs: Jobs, rec: dict[str, str], token: str) -> str:
@@ -144,13 +151,13 @@ def _attempt(jobs: Jobs, rec: dict[str, str], token: str) -> str:
                         problem=problem("worker-lost", "The job keeps killing its worker",
                                         f"{deliveries - 1} attempts ended with their worker process dying (out of memory, "
                                         f"a crash or a kill); giving up after {settings.max_attempts}", 422))
-        jobs.end_attempt(job_id, "gave-up")
+        jobs.end_attempt(job_id, token, "gave-up")
         return "gave-up"
     started = time.time()
     if not jobs.transition(rec, ("queued", "running"), "running", attempt_token=token, **{"stage": "reading",
                                                                               "progress": "0", "started_at": started,
                                                                               "worker": f"{socket.gethostname()}:{os.getpid()}"}):
-        jobs.end_attempt(job_id, "not-runnable")
+        jobs.end_attempt(job_id, token, "not-runnable")
         return "not-runnable"
     workdir = Path(tempfile.mkdtemp(prefix=f"treeskel-{job_id}-"))
     storage = _services["storage"]
@@ -158,9 +165,10 @@ def _attempt(jobs: Jobs, rec: dict[str, str], token: str) -> str:
         outcome, fields = _run_pipeline(jobs, rec, token, workdir, storage)
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
-    if outcome == "cancelled":
-        storage.delete_prefix(f"results/{job_id}")
-        jobs.end_attempt(job_id, "cancelled")
+    if outcome in ("cancelled", "superseded"):
+        if outcome == "cancelled":
+            storage.delete_prefix(f"results/{job_id}")
+        jobs.end_attempt(job_id, token, outcome)
         return outcome
     finished = time.time()
     if not jobs.transition(rec, ("running",), outcome, token=token, finished_at=finished, stage="",
@@ -168,11 +176,11 @@ def _attempt(jobs: Jobs, rec: dict[str, str], token: str) -> str:
         # Cancelled or deleted at the last moment, or another attempt took over: our files are not wanted.
         if jobs.get(job_id) is None or jobs.get(job_id).get("state") == "cancelled":
             storage.delete_prefix(f"results/{job_id}")
-        jobs.end_attempt(job_id, "superseded")
+        jobs.end_attempt(job_id, token, "superseded")
         return "superseded"
     if outcome == "succeeded":
         jobs.record_success_stats(finished - started, int(rec.get("n_points") or 0))
-    jobs.end_attempt(job_id, outcome)
+    jobs.end_attempt(job_id, token, outcome)
     return outcome
 
 
@@ -198,6 +206,8 @@ def _run_pipeline(jobs: Jobs, rec: dict[str, str], token: str, workdir: Path, st
         return "succeeded", {"etags": etags}
     except JobCancelled:
         return "cancelled", {}
+    except JobSuperseded:
+        return "superseded", {}
     except SoftTimeLimitExceeded:
         return "failed", {"problem": problem("time-limit", "The job took too long",
                                              f"stopped after the soft time limit of {settings.soft_time_limit} s")}

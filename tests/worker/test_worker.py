@@ -73,11 +73,11 @@ def test_whole_worker_killed_mid_job_finishes_once_after_a_restart(stack, client
     assert stack.job(job_id)["state"] == "running"
     replacement = stack.start_worker(concurrency=1)
     try:
-        # The message comes back after the visibility timeout; the job runs again and finishes once.
-        job = _finished(client, job_id, timeout=stack.settings.visibility_timeout + 120)
+        # The new worker sees the lapsed lease and sends the job again (well before the broker's
+        # visibility timeout would bring the old message back); it finishes once.
+        job = _finished(client, job_id, timeout=stack.settings.visibility_timeout)
         assert job["state"] == "succeeded" and job["deliveries"] == 2
         assert [a.get("outcome") for a in stack.attempts(job_id)] == [None, "succeeded"]
-        assert stack.redis.llen(f"{stack.settings.key_prefix}:{stack.settings.queue}") == 0
     finally:
         replacement.stop()
 
