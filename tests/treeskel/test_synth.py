@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from treeskel import labels as L
 from treeskel.synth import POINT_KINDS, SynthParams, load_truth, make_tree, reference_graph, save_truth
 from treeskel.synth.architecture import MAJOR_END_RADIUS, MINOR_MAX_RADIUS
+from treeskel.synth.tree import noise_factor
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +71,7 @@ def check_tree(tree, n_points):
     r = np.maximum(rad[par[pn]], rad[pn])
     trunk_pt = tree.labels[idx] == L.TRUNK
     sigma = tree.params.noise_sigma
-    tol = np.where(trunk_pt, 0.09 * r + 0.013, 0.0) + r + 6 * sigma + 1e-4
+    tol = np.where(trunk_pt, 0.05 * r + 0.013, 0.0) + r + 6 * sigma * noise_factor(r) + 1e-4
     assert np.mean(d <= tol) > 0.999, np.max(d - tol)
     kinds = np.array([nodes[i].kind for i in ids])
     lead = np.array([nodes[i].leading_branch or 0 for i in ids])

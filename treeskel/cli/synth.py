@@ -37,7 +37,7 @@ def _offset(text: str) -> tuple[float, float, float]:
     except ValueError:
         parts = ()
     if len(parts) != 3:
-        raise argparse.ArgumentTypeError("expected 'utm' or three numbers X,Y,Z")
+        raise ParameterError(f"--offset: expected 'utm' or three numbers X,Y,Z, got {text!r}")
     return parts  # type: ignore[return-value]
 
 
@@ -57,8 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--rotation", type=float, help="rotation about z in degrees (default: drawn)")
     p.add_argument(
         "--offset",
-        type=_offset,
-        default=(0.0, 0.0, 0.0),
+        default="0,0,0",
         help="add X,Y,Z to all coordinates, or 'utm' for a UTM-like offset (default: 0,0,0)",
     )
     p.add_argument(
@@ -86,7 +85,7 @@ def params_from_args(args: argparse.Namespace):
         "n_points": args.points,
         "tilt_deg": args.tilt,
         "rotation_deg": args.rotation,
-        "offset": args.offset,
+        "offset": _offset(args.offset),
         "hole_rate": args.holes,
         "n_leading": args.leading,
         "clear_stem": args.clear_stem,
@@ -110,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
     from treeskel.io import write
     from treeskel.synth import make_tree, save_truth
 
+    if not args.output.lower().endswith((".ply", ".las", ".laz")):
+        raise ParameterError(f"-o {args.output}: the cloud is written as .ply, .las or .laz")
     params = params_from_args(args)
     tree = make_tree(params)
     fields = {"label": tree.labels} if args.with_labels else None

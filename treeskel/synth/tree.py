@@ -76,6 +76,11 @@ class SynthTree:
         }
 
 
+def noise_factor(radius: np.ndarray) -> np.ndarray:
+    """Multiplier of ``noise_sigma`` for a tube of this radius: 1 on thick wood, up to 3 on twigs."""
+    return 1 + np.clip(0.006 / np.maximum(radius, 1e-4), 0, 2)
+
+
 def _resolve(p: SynthParams, rng: np.random.Generator) -> dict:
     # every value is drawn even when given, so fixing one parameter does not change the others
     drawn = {
@@ -160,7 +165,9 @@ def make_tree(params: SynthParams) -> SynthTree:
         xyz, nrm, sid = _thin_to(r_surf, n_tree, xyz, nrm, sid)
     tick("bark")
     if params.noise_sigma > 0:
-        xyz = xyz + r_surf.normal(0, params.noise_sigma, xyz.shape)
+        # photogrammetry reconstructs thin wood less sharply: noise grows on thin branches
+        sigma = params.noise_sigma * noise_factor(0.5 * (seg.r0 + seg.r1)[sid])
+        xyz = xyz + r_surf.normal(0, 1, xyz.shape) * sigma[:, None]
 
     # per-segment truth, then per point
     leading = np.array([ax.leading for ax in arch.axes])
