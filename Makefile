@@ -16,10 +16,14 @@ setup: $(BIN)/treeskel
 models: setup
 	$(BIN)/treeskel train --if-missing
 
+EXAMPLE := examples/orchard-tree
+
 demo: models
-	$(BIN)/treeskel synth --seed 7 --points 200000 -o examples/demo-tree.ply --truth-dir $(OUT)/truth
-	$(BIN)/treeskel process examples/demo-tree.ply -o $(OUT)
-	$(BIN)/treeskel evaluate $(OUT)/graph.json $(OUT)/truth/reference_graph.json --labels $(OUT)/labels.npy --truth-labels $(OUT)/truth/labels.npy
+	$(BIN)/treeskel info $(EXAMPLE).laz
+	$(BIN)/treeskel process $(EXAMPLE).laz -o $(OUT)
+	$(BIN)/treeskel evaluate $(OUT)/graph.json $(EXAMPLE).truth/reference_graph.json \
+		--labels $(OUT)/labels.npy --truth-labels $(EXAMPLE).truth/labels.npz \
+		--skeleton-reference $(EXAMPLE).truth/skeleton.json
 
 test: models
 	$(BIN)/python -m pytest -q
