@@ -23,6 +23,7 @@ import pytest
 
 from tests.conftest import SHARED_DATA
 from treeskel import io
+from treeskel.errors import CloudReadError
 
 pytestmark = pytest.mark.shared_data
 FORMATS_DIR = SHARED_DATA / "formats"
@@ -54,6 +55,7 @@ import json, resource, sys
 resource.setrlimit(resource.RLIMIT_AS, (int(sys.argv[1]), int(sys.argv[1])))
 import numpy as np
 from treeskel import io
+from treeskel.errors import CloudReadError
 from treeskel.errors import CloudReadError
 
 def independent(path, fmt):
@@ -229,3 +231,22 @@ def test_large_offsets_keep_millimetres(shared_data):
 
     las = laspy.read(shared_data / "trees" / "pytlidar" / "tree_1.las")
     assert np.abs(cloud.xyz[:, 0] - (las.X * las.header.scales[0] + las.header.offsets[0])).max() < 1e-6
+
+
+def _tree_files() -> list[str]:
+    root = SHARED_DATA / "trees"
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()) if root.is_dir() else []
+
+
+@pytest.mark.parametrize("rel", _tree_files() or ["(none)"])
+def test_every_file_in_trees_loads_or_fails_cleanly(rel, shared_data):
+    # Besides the clouds, trees/ holds QSM cylinder tables (.csv, .txt, .mat) and validation tables:
+    # numeric tables are read like XYZ text, the others must be refused with one clear line.
+    path = shared_data / "trees" / rel
+    try:
+        cloud = io.read(path)
+    except CloudReadError as err:
+        assert "\n" not in str(err)
+        assert not rel.endswith((".ply", ".las", ".laz", ".xyz", ".asc")), err
+        return
+    assert len(cloud) == io.read_header(path).point_count
