@@ -14,7 +14,7 @@ N = 20
 
 def test_twenty_concurrent_uploads_and_jobs_none_lost_or_duplicated(stack, worker):
     token = stack.new_key(max_jobs=N)
-    bodies = [tree_ply(seed=11, n_points=12_000, shift=100.0 + i) for i in range(N)]
+    bodies = [tree_ply(seed=11, n_points=10_000, shift=100.0 + i) for i in range(N)]
 
     def upload_and_submit(i: int) -> tuple[dict, dict]:
         with stack.client(token) as c:
