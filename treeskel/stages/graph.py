@@ -223,6 +223,22 @@ def _component_axes(xyz, comp_of_point, n_comp):
     return axis, lin
 
 
+def _end_probes(xyz, point_comp, todo, axis, lin, level):
+    """Both end points of every elongated fragment and a probe point half a level ahead of each, along its axis."""
+    comp = point_comp[todo]
+    proj = (xyz[todo] * axis[comp]).sum(axis=1)
+    ends, probes = [], []
+    for sign in (1.0, -1.0):
+        order = np.lexsort((-sign * proj, comp))  # per component, its extreme point along +-axis first
+        first = np.ones(len(order), bool)
+        first[1:] = comp[order[1:]] != comp[order[:-1]]
+        idx = order[first]
+        idx = idx[lin[comp[idx]] >= 0.5]
+        ends.append(todo[idx])
+        probes.append(xyz[todo[idx]] + sign * axis[comp[idx]] * (level / 2))
+    return np.concatenate(ends), np.vstack(probes) if probes else np.zeros((0, 3))
+
+
 def _bridge(xyz, node, centres, parent, reached, adj, params: GraphParams):
     """Links across holes: for every still-unreached component, the best link into the reached tree.
 
@@ -263,11 +279,25 @@ def _bridge(xyz, node, centres, parent, reached, adj, params: GraphParams):
             todo = np.nonzero(un & ~comp_done[np.maximum(point_comp, 0)])[0]
             if len(todo) == 0 or len(tree_pts) == 0:
                 break
-            dist, near = cKDTree(xyz[tree_pts]).query(xyz[todo], distance_upper_bound=level)
+            reached_tree = cKDTree(xyz[tree_pts])
+            dist, near = reached_tree.query(xyz[todo], distance_upper_bound=level)
             ok = np.isfinite(dist)
-            if not ok.any():
+            p, q = todo[ok], tree_pts[near[ok]]
+            # The nearest reached point of a fragment is often a neighbouring branch beside it; also
+            # look ahead of each end of the fragment, along its axis, where the branch it continues is.
+            ends, probes = _end_probes(xyz, point_comp, todo, axis, lin, level)
+            if len(ends):
+                pd, pn = reached_tree.query(probes, distance_upper_bound=level / 2)
+                hit = np.isfinite(pd)
+                p = np.concatenate([p, ends[hit]])
+                q = np.concatenate([q, tree_pts[pn[hit]]])
+            if len(p) == 0:
                 break
-            p, q, dd = todo[ok], tree_pts[near[ok]], dist[ok]
+            dd = np.linalg.norm(xyz[p] - xyz[q], axis=1)
+            keep = dd <= level
+            p, q, dd = p[keep], q[keep], dd[keep]
+            if len(p) == 0:
+                break
             link = xyz[p] - xyz[q]
             link /= np.maximum(np.linalg.norm(link, axis=1), 1e-12)[:, None]
             c = point_comp[p]
@@ -275,10 +305,15 @@ def _bridge(xyz, node, centres, parent, reached, adj, params: GraphParams):
             along_tree = np.abs((link * node_dir[node[q]]).sum(axis=1))
             wgt = params.bridge_direction_weight
             cost = dd * (1 + wgt * lin[c] * (1 - along_comp) + 0.5 * wgt * (1 - along_tree))
+            # Levels apply to the cost, so a link along the fragment's direction at a larger gap beats a
+            # sideways link to a neighbouring branch at a smaller one.
             order = np.lexsort((cost, c))
             first = np.ones(len(order), bool)
             first[1:] = c[order[1:]] != c[order[:-1]]
             best = order[first]
+            best = best[cost[best] <= level]
+            if len(best) == 0:
+                break
             for b in best:
                 comp_done[c[b]] = True
                 attached[comp_of_node == c[b]] = True
