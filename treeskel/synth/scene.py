@@ -6,6 +6,7 @@ All functions work in the levelled local frame except :func:`scene_matrix`, whic
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 # finer truth than the labels: what each point really is
@@ -141,51 +142,38 @@ def outlier_points(rng, n, lo, hi):
     return xyz, kind
 
 
-def colours(rng, xyz, nrm, kind, fringe_src_rgb=None):
+def colours(rng, xyz, nrm, kind):
     """RGB uint8 by point kind: bark browns/greys with lichen patches and sun shading, reddish young
-    shoots, grass greens with dry patches, sky blue/white fringe blended with the bark behind it."""
+    shoots, grass greens with dry patches, sky blue/white for fringe and outliers (the caller blends
+    fringe with the bark behind it). One formula with per-kind tables, no per-kind copies."""
     n = len(xyz)
-    rgb = np.zeros((n, 3), dtype=np.float32)
-    patch = fourier_field(rng, 3, 6, (0.2, 1.0))(xyz)
-    bark_base = np.array([102, 92, 80], np.float32) * rng.uniform(0.85, 1.15)
-    shade = np.ones(n, np.float32)
+    f32 = np.float32
+    patch = np.clip(fourier_field(rng, 3, 6, (0.2, 1.0))(xyz), 0, None)[:, None]
+    bark = np.array([102, 92, 80], f32) * f32(rng.uniform(0.85, 1.15))
+    blue, white = np.array([150, 190, 235], f32), np.array([238, 242, 246], f32)
+    base = np.zeros((len(POINT_KINDS), 3), f32)
+    base[[SOIL, GRASS]] = [[72, 118, 48], [88, 140, 55]]
+    base[TRUNK_BARK], base[MAJOR_BARK], base[MINOR_BARK] = bark, bark * np.array([1.05, 1.0, 0.95], f32), [125, 82, 62]
+    base[[FRINGE, OUTLIER, CLUMP]] = blue
+    lichen = np.zeros((len(POINT_KINDS), 3), f32)
+    lichen[[TRUNK_BARK, MAJOR_BARK, MINOR_BARK]] = [10, 22, 8]
+    dry = np.zeros(len(POINT_KINDS), f32)
+    dry[[SOIL, GRASS]] = 0.4
+    lum = np.zeros(len(POINT_KINDS), f32)
+    lum[[TRUNK_BARK, MAJOR_BARK]], lum[MINOR_BARK] = 18, 20
+    amp = np.full(len(POINT_KINDS), 6, f32)
+    amp[[SOIL, GRASS]], amp[[FRINGE, OUTLIER, CLUMP]] = 14, 12
+    wood = (kind == TRUNK_BARK) | (kind == MAJOR_BARK) | (kind == MINOR_BARK)
+    sky = kind >= FRINGE
+    b = base[kind]
+    b[sky & (rng.random(n) < 0.35)] = white
+    d = dry[kind][:, None] * patch
+    rgb = b * (1 - d) + np.array([150, 135, 85], f32) * d + lichen[kind] * patch
+    rgb += lum[kind][:, None] * rng.standard_normal((n, 1), dtype=f32)
     if nrm is not None:
-        shade = 0.8 + 0.3 * np.clip(nrm[:, 2], -1, 1)
-    for code, base, var in (
-        (TRUNK_BARK, bark_base, 18),
-        (MAJOR_BARK, bark_base * np.array([1.05, 1.0, 0.95], np.float32), 18),
-        (MINOR_BARK, np.array([125, 82, 62], np.float32), 20),
-    ):
-        m = kind == code
-        if m.any():
-            lichen = np.clip(patch[m], 0, None)[:, None] * np.array([10, 22, 8], np.float32)
-            rgb[m] = (base + lichen + rng.normal(0, var, (m.sum(), 1))) * shade[m, None] + rng.normal(
-                0, 6, (m.sum(), 3)
-            )
-    for code in (SOIL, GRASS):
-        m = kind == code
-        if m.any():
-            dry = np.clip(patch[m], 0, None)[:, None]
-            green = np.array([72, 118, 48], np.float32) if code == SOIL else np.array([88, 140, 55], np.float32)
-            rgb[m] = (
-                green * (1 - 0.4 * dry)
-                + np.array([150, 135, 85], np.float32) * 0.4 * dry
-                + rng.normal(0, 14, (m.sum(), 3))
-            )
-    for code in (FRINGE, OUTLIER, CLUMP):
-        m = kind == code
-        if m.any():
-            k = m.sum()
-            sky = np.where(
-                rng.random((k, 1)) < 0.35,
-                np.array([[238, 242, 246]], np.float32),
-                np.array([[150, 190, 235]], np.float32),
-            )
-            sky = sky + rng.normal(0, 12, (k, 3))
-            if code == FRINGE and fringe_src_rgb is not None:
-                a = rng.uniform(0.45, 1.0, (k, 1)).astype(np.float32)
-                sky = a * sky + (1 - a) * fringe_src_rgb.astype(np.float32)
-            rgb[m] = sky
+        shade = np.where(wood, f32(0.8) + f32(0.3) * np.clip(nrm[:, 2], -1, 1), f32(1))
+        rgb *= shade[:, None]
+    rgb += amp[kind][:, None] * rng.standard_normal((n, 3), dtype=f32)
     return np.clip(rgb, 0, 255).astype(np.uint8)
 
 
@@ -208,3 +196,18 @@ def invert_rigid(M: np.ndarray) -> np.ndarray:
     inv[:3, :3] = M[:3, :3].T
     inv[:3, 3] = -M[:3, :3].T @ M[:3, 3]
     return inv
+
+
+@numba.njit(cache=True, parallel=True)
+def _place(xyz, order, M, out):
+    for i in numba.prange(len(order)):
+        p = xyz[order[i]]
+        for r in range(3):
+            out[i, r] = M[r, 0] * p[0] + M[r, 1] * p[1] + M[r, 2] * p[2] + M[r, 3]
+
+
+def place(xyz: np.ndarray, order: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """``M`` applied to ``xyz[order]`` in one parallel pass (no intermediate copies)."""
+    out = np.empty((len(order), 3))
+    _place(np.ascontiguousarray(xyz, dtype=np.float64), order, np.ascontiguousarray(M, dtype=np.float64), out)
+    return out

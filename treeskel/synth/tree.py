@@ -225,13 +225,12 @@ def make_tree(params: SynthParams) -> SynthTree:
     tick("colour")
     # points in a scanner-like arbitrary order, not grouped by what they are
     order = r_scene.permutation(n_all)
-    all_xyz, all_kind, labels, point_node = all_xyz[order], all_kind[order], labels[order], point_node[order]
+    all_kind, labels, point_node = all_kind[order], labels[order], point_node[order]
     rgb = None if rgb is None else rgb[order]
-
     M = scene.scene_matrix(res["rotation_deg"], res["tilt_deg"], res["tilt_azimuth_deg"], params.offset)
     G = scene.invert_rigid(M)
-    world = all_xyz @ M[:3, :3].T
-    world += M[:3, 3]
+    world = scene.place(all_xyz, order, M)
+    del all_xyz
     tick("place")
     cloud = Cloud(world, rgb=rgb, source=SourceInfo(format="memory", header={"generator": "treeskel.synth"}))
 
