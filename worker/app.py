@@ -35,6 +35,7 @@ app = Celery("treeskel", include=["worker.tasks"])
 app.conf.update(celery_config(settings))
 
 _stop = threading.Event()
+_hostname: list[str] = []
 
 
 def _heartbeat(hostname: str) -> None:
@@ -49,10 +50,6 @@ def _heartbeat(hostname: str) -> None:
         except redis.RedisError:
             pass  # Redis is away for a moment; the key lapses and /readyz says so
         _stop.wait(period)
-    try:
-        r.delete(key)
-    except redis.RedisError:
-        pass
 
 
 def _requeue_orphans(jobs: Jobs) -> None:
@@ -69,9 +66,15 @@ def _requeue_orphans(jobs: Jobs) -> None:
 @worker_ready.connect
 def _start_heartbeat(sender=None, **_) -> None:
     hostname = getattr(sender, "hostname", None) or f"{socket.gethostname()}-{os.getpid()}"
+    _hostname.append(hostname)
     threading.Thread(target=_heartbeat, args=(hostname,), name="treeskel-heartbeat", daemon=True).start()
 
 
 @worker_shutdown.connect
 def _stop_heartbeat(**_) -> None:
     _stop.set()
+    for hostname in _hostname:  # say goodbye now: /readyz should not count a stopped worker
+        try:
+            redis.Redis.from_url(settings.redis_url).delete(settings.key("worker", hostname))
+        except redis.RedisError:
+            pass

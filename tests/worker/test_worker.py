@@ -103,3 +103,11 @@ def test_soft_time_limit_fails_the_job_with_a_problem(stack, client):
         assert job["state"] == "failed" and job["problem"]["type"].endswith("/time-limit"), job
     finally:
         worker.stop()
+
+
+def test_a_stopped_worker_no_longer_counts_for_readiness(stack):
+    worker = stack.start_worker(concurrency=1)
+    key = stack.settings.key("worker", worker.hostname)
+    assert stack.redis.exists(key)
+    worker.stop()
+    assert worker.proc.returncode == 0 and not stack.redis.exists(key)
