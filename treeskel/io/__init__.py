@@ -5,6 +5,17 @@ functions here pick the entry and turn every failure into :class:`~treeskel.erro
 with a one-line message. The format comes from ``format=`` or from the file's first bytes; a file
 whose extension names another format than its content is refused, so a mislabelled upload is caught.
 
+What a read returns:
+
+- ``xyz`` float64 metres (``units`` scales mm/cm files), in file order; NaN/Inf coordinates are refused.
+- ``rgb`` uint8 whatever the stored width: the values decide (max <= 255 kept, <= 65535 divided by 257,
+  floats <= 1 times 255). LAS always stores colour and intensity, so all-zero colour or intensity
+  means "not recorded" and is returned as ``None``.
+- ``extra``: every other PLY vertex property / XYZ column, LAS extra bytes, and LAS ``classification``
+  when any point is classified. Other standard LAS dimensions (GPS time, returns...) are not kept.
+- ``source.header``: format facts (PLY encoding, LAS version, point format, scales, offsets, VLRs,
+  repairs made to lying VLR counts, the original field names, the point count).
+
 Examples
 --------
 >>> import numpy as np, tempfile, os

@@ -53,6 +53,22 @@ def read_las_header(path: str) -> HeaderInfo:
     return HeaderInfo(fmt, os.fspath(path), size, facts["point_count"], fields, (tuple(lo), tuple(hi)), facts)
 
 
+def _scale_xyz(arr: np.ndarray, scales, offsets, out: np.ndarray) -> None:
+    """out = X * scale + offset for the three axes in one pass.
+
+    X, Y, Z are the first three int32 of every LAS record, so a strided (m, 3) view of the records
+    feeds one ufunc call instead of three strided column writes.
+    """
+    if arr.flags.c_contiguous and arr.dtype.fields["X"][1] == 0 and arr.dtype.fields["Z"][1] == 8:
+        ints = np.ndarray((len(arr), 3), dtype="<i4", buffer=arr, strides=(arr.strides[0], 4))
+        np.multiply(ints, np.asarray(scales), out=out)
+        out += np.asarray(offsets)
+        return
+    for axis, dim in enumerate("XYZ"):
+        np.multiply(arr[dim], scales[axis], out=out[:, axis])
+        out[:, axis] += offsets[axis]
+
+
 def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINTS, min_points: int = 1) -> Cloud:
     """Read a LAS/LAZ file (see :func:`treeskel.io.read`)."""
     name = display_name(path)
@@ -77,9 +93,7 @@ def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
                 raise CloudReadError(f"{name}: more points than the header's {n:,}")
             arr = points.array
             sl = slice(got, got + m)
-            for axis, dim in enumerate("XYZ"):
-                np.multiply(arr[dim], scales[axis], out=xyz[sl, axis])
-                xyz[sl, axis] += offsets[axis]
+            _scale_xyz(arr, scales, offsets, xyz[sl])
             intensity[sl] = arr["intensity"]
             classification[sl] = points.classification
             if rgb16 is not None:
