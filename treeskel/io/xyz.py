@@ -29,7 +29,6 @@ from treeskel.io import _text
 from treeskel.io._base import (
     DEFAULT_MAX_POINTS,
     HeaderInfo,
-    check_count,
     colour_to_uint8,
     display_name,
     file_size,
@@ -155,9 +154,6 @@ def read_xyz(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
     """Read an XYZ text file (see :func:`treeskel.io.read`)."""
     name, size = display_name(path), file_size(path)
     names, ncols, start, first_line, sep = _layout(path, name, size)
-    # Each line needs at least "0 0 0\n"; a file too big for the cap even at that density is refused early.
-    if size // (2 * ncols) > max_points * 64:
-        check_count(name, size // (2 * ncols) // 64, min_points=min_points, max_points=max_points)
     blocks = []
     total = 0
     with open(path, "rb") as f:
