@@ -226,7 +226,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # A meadow high-stem tree (Oeschberg-type crown: a stem of 1.6-1.8 m, a leader and 3-4 scaffolds):
     # scaffolds are meant to be thick, cuts are kept small, old trees are rejuvenated over years.
     "meadow_high_stem": dict(
-        min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.10, collar_offset=0.02, season_cap_share=0.25,
+        min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, codominant_min_ratio=0.8, codominant_min_order=2,
         inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2,
@@ -238,7 +238,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # A central-leader (spindle / slender-spindle) tree: one dominant leader, every branch on it
     # well under half its diameter, smaller cuts, a lighter season.
     "central_leader": dict(
-        min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.06, collar_offset=0.02, season_cap_share=0.20,
+        min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, codominant_min_ratio=0.75, codominant_min_order=1,
         inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2,
