@@ -29,6 +29,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -249,6 +250,7 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=200_000)
     ap.add_argument("--mode", default="truth,skeleton", help="comma list of truth, skeleton, pipeline")
     ap.add_argument("--profile", default="meadow_high_stem")
+    ap.add_argument("--dump", default=None, help="directory to write each measured graph and the truth to")
     args = ap.parse_args(argv)
     params = PruningParams(profile=args.profile)
     modes = args.mode.split(",")
@@ -266,6 +268,11 @@ def main(argv=None) -> int:
                     g = measure(strip_radii(tree.skeleton), xyz, tree.point_node)
                 else:
                     g = pipeline_graph(tree, oracle=(mode == "skeleton"))
+                if args.dump:
+                    out = Path(args.dump)
+                    out.mkdir(parents=True, exist_ok=True)
+                    (out / f"{seed}_{mode}.json").write_text(g.model_dump_json())
+                    (out / f"{seed}_truth.json").write_text(json.dumps(tree.pruning_truth))
                 r = evaluate(g, tree, truth_desc, params, with_angles=(mode != "truth"))
             except Exception as err:  # a benchmark reports a failure and goes on
                 line += f"; {mode} failed: {type(err).__name__}: {err}"

@@ -23,6 +23,9 @@ from treeskel.schema import Segment, TreeGraph
 AXIS_SPAN = 1.0
 #: Length over which the parent's direction at a junction is taken, m.
 PARENT_SPAN = 0.2
+#: A branch's base diameter is taken this far past where it leaves the parent's bark, m (as
+#: callipers would be put on it, clear of the collar's swelling).
+BASE_OFFSET = 0.05
 
 
 @dataclass
@@ -106,14 +109,39 @@ class Context:
         pdir = parent_direction(t, j, PARENT_SPAN)
         pelev, _ = elevation_azimuth(pdir)
         init = t.path_point(j, self.chain[sid], PARENT_SPAN) - t.pos[j]
-        pr = self.radius[j]
-        return Lateral(
+        lat = Lateral(
             seg=s, junction=j, chain=self.chain[sid], axis_nodes=nodes, axis_length=axis_length,
             elevation=elev, azimuth=az, parent_elevation=pelev, junction_angle=angle_between(init, pdir),
-            ratio=float(self.radius[self.chain[sid][0]] / pr) if pr > 0 else 0.0,
-            radial_angle=radial_angle(t, self.trunk_axis, t.pos[j], chord, 0.1, 75.0),
-            base_diameter=float(2 * self.radius[self.chain[sid][0]]),
+            ratio=0.0, radial_angle=radial_angle(t, self.trunk_axis, t.pos[j], chord, 0.1, 75.0),
+            base_diameter=0.0,
         )
+        # Diameters at a fork node are a blend of parent and child (their points mix there): the
+        # branch is measured a little past where it leaves the parent's bark, the parent upstream.
+        base_r = self.radius_along(lat, self._exit_distance(lat, 0.0) + BASE_OFFSET)
+        parent_r = self.parent_radius(lat)
+        lat.base_diameter = float(2 * base_r)
+        lat.ratio = float(base_r / parent_r) if parent_r > 0 else 0.0
+        return lat
+
+    def radius_along(self, lat: Lateral, distance: float) -> float:
+        """Smoothed radius of the branch ``distance`` along its axis from the junction."""
+        t = self.topo
+        path = np.vstack([t.pos[lat.junction][None], t.pos[lat.axis_nodes]])
+        s = np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))
+        return float(np.interp(distance, s, self.radius[lat.axis_nodes]))
+
+    def parent_radius(self, lat: Lateral, span: float = 0.25) -> float:
+        """Median radius of the parent's nodes up to ``span`` upstream of the junction (the junction's own
+        radius when it has none)."""
+        t = self.topo
+        k, d, rs = lat.junction, 0.0, []
+        while t.parent[k] >= 0:
+            d += float(np.linalg.norm(t.pos[k] - t.pos[t.parent[k]]))
+            k = int(t.parent[k])
+            if d > span:
+                break
+            rs.append(self.radius[k])
+        return float(np.median(rs)) if rs else float(self.radius[lat.junction])
 
     def reach(self, sid: int) -> float:
         """How far the subtree of segment ``sid`` reaches beyond its junction, along the tree, m."""
