@@ -311,8 +311,11 @@ def design(
     trunk_radius: float,
     pipe_exponent: float,
     defects: list[str],
+    central_leader: bool = False,
 ) -> Architecture:
-    """Draw one tree."""
+    """Draw one tree. With ``central_leader`` the last leading branch is a near-vertical leader
+    continuing the trunk (the classic pyramid crown of meadow orchards); the others are scaffolds
+    at 40-70 deg from vertical."""
     size = rng.uniform(0.85, 1.15)
     cd = CrownDesigner(rng, pipe_exponent, size)
     a = pipe_exponent
@@ -342,7 +345,7 @@ def design(
         if i < len(jn) - 1:
             forks[j] = [{"share": rng.uniform(0.8, 1.2) / remaining}]
         else:
-            u = rng.uniform(0.4, 0.6)
+            u = rng.uniform(0.4, 0.55) if central_leader else rng.uniform(0.4, 0.6)
             forks[j] = [{"share": u}, {"share": 1 - u}]
     cd.b.radii(trunk, ts, r_base, taper_t, forks, major=False)
     f = 1 + flare * np.exp(-tpts[:, 2] / 0.12)
@@ -353,13 +356,15 @@ def design(
     scaffold_r = [c["r"] for j in jn for c in forks[j]]
     # --- scaffold geometry first (crossing defects aim at a neighbour) ----------------------
     n = n_leading
+    n_side = n - 1 if central_leader else n
     az0 = rng.uniform(0, 2 * np.pi)
-    az = az0 + 2 * np.pi * np.arange(n) / n + rng.normal(0, 0.12 * 2 * np.pi / n, n)
-    az = az[rng.permutation(n)]
+    az = az0 + 2 * np.pi * np.arange(n_side) / n_side + rng.normal(0, 0.12 * 2 * np.pi / n_side, n_side)
+    az = np.append(az[rng.permutation(n_side)], az0)[:n]
     sc = []
     for k in range(n):
         j = scaffold_nodes[k]
-        theta = rng.uniform(40, 70)
+        leader = central_leader and k == n - 1
+        theta = rng.uniform(0, 12) if leader else rng.uniform(40, 70)
         dd = np.array(
             [
                 np.sin(np.radians(theta)) * np.cos(az[k]),
@@ -370,11 +375,13 @@ def design(
         L = rng.uniform(2.3, 3.6) * size
         up = rng.uniform(0.15, 0.45)
         droop = rng.uniform(0.0, 0.2)
+        if leader:
+            L, up, droop = rng.uniform(2.0, 3.2) * size, rng.uniform(0.4, 0.8), 0.0
         first = _exit_step(r_in[j], _axis_dir(trunk, min(j, len(tpts) - 2)), dd)
         for _ in range(8):
             # scaffolds keep clear of each other (more than 30 cm out from the trunk)
             pts, s = grow(rng, tpts[j], dd, L, MAJOR_STEP, first, 0.35, lambda f, up=up, dr=droop: up * (1 - f) - dr * f,
-                          -5, 80)  # fmt: skip
+                          -5, 90 if leader else 80)  # fmt: skip
             if cd.conflict(pts[s > 0.3], s[s > 0.3], scaffold_r[k], exclude=None, margin=0.08) is None:
                 break
             up, droop = rng.uniform(0.15, 0.45), rng.uniform(0.0, 0.2)
@@ -382,8 +389,9 @@ def design(
         cd.add_obstacle(("scaffold", k + 1), pts, scaffold_r[k])
     # planted defects, each on its own scaffold where possible
     plans: list[list[dict]] = [[] for _ in range(n)]
+    hosts = rng.permutation(n_side)
     for i, kind in enumerate(defects):
-        k = int(rng.permutation(n)[0]) if i >= n else i
+        k = int(hosts[i % n_side])
         p = _plant(cd, kind, k, sc)
         if p is not None:
             plans[k].append(p)

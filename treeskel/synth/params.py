@@ -35,6 +35,9 @@ class SynthParams(BaseModel):
         None, ge=1.4, le=2.0, description="Height of the lowest leading branch, m; None: drawn."
     )
     n_leading: int | None = Field(None, ge=3, le=6, description="Leading (scaffold) branches; None: drawn from 3-6.")
+    central_leader: bool | None = Field(
+        None, description="Pyramid crown: the last leading branch is a near-vertical leader; None: drawn (35 %)."
+    )
     trunk_radius: float | None = Field(
         None, ge=0.07, le=0.16, description="Trunk radius at 1 m, m; None: drawn from 8-14 cm."
     )

@@ -92,8 +92,9 @@ def _resolve(p: SynthParams, rng: np.random.Generator) -> dict:
         "tilt_azimuth_deg": rng.uniform(0, 360),
         "n_defects": int(rng.integers(2, 6)),
         "defect_order": [str(k) for k in rng.permutation(DEFECT_KINDS)],
+        "central_leader": bool(rng.random() < 0.35),
     }
-    for key in ("clear_stem", "n_leading", "trunk_radius", "tilt_deg", "rotation_deg", "n_defects"):
+    for key in ("clear_stem", "n_leading", "trunk_radius", "tilt_deg", "rotation_deg", "n_defects", "central_leader"):
         if getattr(p, key) is not None:
             drawn[key] = getattr(p, key)
     if not p.defects:
@@ -135,7 +136,8 @@ def make_tree(params: SynthParams) -> SynthTree:
     r_res, r_arch, r_surf, r_scene, r_col = (np.random.default_rng(s) for s in seeds)
     res = _resolve(params, r_res)
     kinds = [res["defect_order"][i % len(DEFECT_KINDS)] for i in range(res["n_defects"])]
-    arch = design(r_arch, res["clear_stem"], res["n_leading"], res["trunk_radius"], params.pipe_exponent, kinds)
+    arch = design(r_arch, res["clear_stem"], res["n_leading"], res["trunk_radius"], params.pipe_exponent, kinds,
+                  central_leader=res["central_leader"])  # fmt: skip
     seg = build_segments(arch)
     sk = index_skeleton(arch)
     tick("design")
