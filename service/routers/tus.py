@@ -36,6 +36,7 @@ router = APIRouter(prefix="/v1/uploads", tags=["uploads (tus 1.0)"])
 
 TUS_VERSION = "1.0.0"
 TUS_EXTENSIONS = "creation,termination,expiration"
+LOCK_SECONDS = 30
 TusResumable = Annotated[str | None, Header(alias="Tus-Resumable", description="Must be 1.0.0.")]
 
 
@@ -141,16 +142,19 @@ async def upload_bytes(upload_id: str, request: Request, services: ServicesDep, 
     _check_version(tus_resumable)
     if request.headers.get("content-type", "").split(";")[0].strip() != "application/offset+octet-stream":
         raise Problem(415, "tus-content-type", "Unsupported Media Type", "PATCH needs Content-Type: application/offset+octet-stream")
-    rec = await run_in_threadpool(_owned, services, upload_id, key.name)
-    if rec.get("cloud_id"):
-        raise Problem(409, "tus-complete", "Upload already complete", f"the upload became cloud {rec['cloud_id']}")
-    if upload_offset is None or not upload_offset.isdigit() or upload_offset != rec["offset"]:
-        raise Problem(409, "tus-offset", "Offset mismatch", f"the server has {rec['offset']} bytes; send Upload-Offset: {rec['offset']}",
-                      headers={"Upload-Offset": rec["offset"]})
+    await run_in_threadpool(_owned, services, upload_id, key.name)
     lock = _key(services, upload_id) + ":lock"
-    if not services.redis.set(lock, "1", nx=True, ex=3600):
+    # A short lock, renewed while bytes arrive: a crashed API process does not block a resume for long.
+    if not services.redis.set(lock, "1", nx=True, ex=LOCK_SECONDS):
         raise Problem(409, "tus-locked", "Upload busy", "another PATCH to this upload is in progress")
+    try:
+        rec = await run_in_threadpool(_owned, services, upload_id, key.name)  # read again, under the lock
+        _check_offset(rec, upload_offset)
+    except Problem:
+        services.redis.delete(lock)
+        raise
     offset, length = int(rec["offset"]), int(rec["length"])
+    renewed = time.monotonic()
     try:
         with open(rec["path"], "r+b") as f:
             f.seek(offset)
@@ -163,6 +167,9 @@ async def upload_bytes(upload_id: str, request: Request, services: ServicesDep, 
                     if offset < 4 <= offset + len(chunk):
                         _check_magic(f, rec["path"])
                     offset += len(chunk)
+                    if time.monotonic() - renewed > LOCK_SECONDS / 3:
+                        services.redis.expire(lock, LOCK_SECONDS)
+                        renewed = time.monotonic()
             except ClientDisconnect:
                 pass  # keep what arrived: the client resumes from the offset HEAD reports
             finally:
@@ -181,6 +188,14 @@ async def upload_bytes(upload_id: str, request: Request, services: ServicesDep, 
         headers["Link"] = f'<{base_url(request, services)}/v1/clouds/{cloud["id"]}>; rel="cloud"'
         del headers["Upload-Expires"]
     return Response(status_code=204, headers=headers)
+
+
+def _check_offset(rec: dict[str, str], upload_offset: str | None) -> None:
+    if rec.get("cloud_id"):
+        raise Problem(409, "tus-complete", "Upload already complete", f"the upload became cloud {rec['cloud_id']}")
+    if upload_offset is None or not upload_offset.isdigit() or upload_offset != rec["offset"]:
+        raise Problem(409, "tus-offset", "Offset mismatch", f"the server has {rec['offset']} bytes; send Upload-Offset: {rec['offset']}",
+                      headers={"Upload-Offset": rec["offset"]})
 
 
 def _check_magic(f, path: str) -> None:
