@@ -34,7 +34,7 @@ class LabelsJson(BaseModel):
 
 
 class _Observe:
-    """Pure ASGI middleware: request latency by route template, and the tus header on upload responses."""
+    """Pure ASGI middleware: request latency by route template; the tus method override and response header."""
 
     def __init__(self, app, metrics: Metrics) -> None:
         self.app, self.metrics = app, metrics
@@ -45,6 +45,11 @@ class _Observe:
             return
         started, status = time.perf_counter(), [500]
         tus_path = scope["path"].startswith("/v1/uploads")
+        if tus_path and scope["method"] == "POST":
+            # tus: clients behind proxies that only pass GET/POST send the real method in this header.
+            override = dict(scope["headers"]).get(b"x-http-method-override", b"").decode("latin-1").strip().upper()
+            if override in ("PATCH", "DELETE", "HEAD"):
+                scope = {**scope, "method": override}
 
         async def send_wrapper(message) -> None:
             if message["type"] == "http.response.start":

@@ -130,3 +130,12 @@ def test_uploads_belong_to_their_key(stack, client):
         assert other.head(url, headers=TUS).status_code == 404
     with stack.client(None) as anonymous:
         assert anonymous.head(url, headers=TUS).status_code == 401
+
+
+def test_method_override_for_clients_behind_restrictive_proxies(client):
+    url = _create(client, 1000)
+    r = client.post(url, content=b"ply\n", headers={**TUS, "X-HTTP-Method-Override": "PATCH", "Upload-Offset": "0",
+                                                   "Content-Type": "application/offset+octet-stream"})
+    assert r.status_code == 204 and r.headers["Upload-Offset"] == "4"
+    assert client.post(url, headers={**TUS, "X-HTTP-Method-Override": "DELETE"}).status_code == 204
+    assert client.head(url, headers=TUS).status_code == 404
