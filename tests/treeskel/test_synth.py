@@ -142,7 +142,9 @@ def test_pruning_truth_refers_to_skeleton(tree):
 
 def test_deterministic_by_seed():
     p = SynthParams(seed=3, n_points=20_000)
-    a, b = make_tree(p), make_tree(p)
+    seen = []
+    a, b = make_tree(p, progress=lambda stage, f: seen.append(f)), make_tree(p)
+    assert seen == sorted(seen) and seen[-1] == 1.0
     assert np.array_equal(a.cloud.xyz, b.cloud.xyz)
     assert np.array_equal(a.cloud.rgb, b.cloud.rgb)
     assert np.array_equal(a.labels, b.labels)
@@ -186,6 +188,7 @@ def test_save_and_load_truth(tree, tmp_path):
     assert (tmp_path / "z" / "labels.npz").exists()
     assert np.array_equal(load_truth(tmp_path / "z").labels, tree.labels)
     assert reference_graph(back.skeleton) == back.reference
+    assert back.params == tree.params
 
 
 def test_no_colour_no_ground():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,7 +37,38 @@ _INSIDE_SLACK = 1.10
 
 @dataclass
 class SynthTree:
-    """A synthetic tree cloud with its truth. See :func:`make_tree`."""
+    """A synthetic tree cloud with its truth. See :func:`make_tree`.
+
+    Attributes
+    ----------
+    cloud : Cloud
+        float64 xyz in the final (rotated, tilted, offset) frame; rgb uint8 when ``params.colour``.
+    labels : ndarray of int32, shape (n,)
+        :mod:`treeskel.labels` codes: 0 ground (soil and grass), 1 noise (fringe, outliers, floating
+        clumps), 2 trunk, 3 minor shoots, 10+k leading branch k (every major branch of scaffold k).
+    skeleton : TreeGraph
+        Trunk and major branches with exact radii (see :mod:`treeskel.synth.truth`), same frame.
+    reference : TreeGraph
+        The fork-only reference graph (root, forks, tips), ids shared with ``skeleton``.
+    point_node : ndarray of int32
+        For a trunk or leading-branch point, the skeleton node at the far end of the skeleton edge
+        (segment) whose tube it was sampled on: the point lies on the tube around the edge from
+        ``parent(point_node)`` to ``point_node`` (on a tip's cap: the tip node). -1 for other points.
+    point_kind : ndarray of int8
+        Finer truth, indices into :data:`treeskel.synth.POINT_KINDS` (soil, grass, trunk,
+        major_branch, minor_branch, fringe, outlier, noise_clump).
+    ground_transform : ndarray (4, 4)
+        Input frame to the levelled frame (z up, soil surface at z = 0 with grass above it, trunk
+        base at the origin).
+    trunk_diameter_05, trunk_diameter_13 : float
+        True trunk diameter (twice the mean radius of the section) 0.5 m and 1.3 m above ground.
+    pruning_truth : list of dict
+        Pruning targets (see :func:`treeskel.synth.truth.pruning_truth`).
+    params, resolved : SynthParams, dict
+        What was asked for and what was drawn (``resolved`` is in ``truth.json``).
+    architecture : Architecture
+        The generator's own structure (all axes including minor shoots), for debugging and plots.
+    """
 
     cloud: Cloud
     labels: np.ndarray
@@ -102,12 +134,18 @@ def _resolve(p: SynthParams, rng: np.random.Generator) -> dict:
     return drawn
 
 
-def make_tree(params: SynthParams) -> SynthTree:
+_STAGES = ("design", "bark", "scene", "colour", "place", "truth")
+
+
+def make_tree(params: SynthParams, progress: Callable[[str, float], None] | None = None) -> SynthTree:
     """Make one synthetic high-stem orchard tree with full truth.
 
     Parameters
     ----------
     params : SynthParams
+    progress : callable, optional
+        Called as ``progress(stage, fraction_done)`` after each stage (design, bark, scene, colour,
+        place, truth); per-stage seconds end up in ``SynthTree.timings``.
 
     Returns
     -------
@@ -131,6 +169,8 @@ def make_tree(params: SynthParams) -> SynthTree:
         now = time.perf_counter()
         timings[name] = round(now - t_last[0], 4)
         t_last[0] = now
+        if progress is not None:
+            progress(name, (_STAGES.index(name) + 1) / len(_STAGES))
 
     seeds = np.random.SeedSequence(params.seed).spawn(5)
     r_res, r_arch, r_surf, r_scene, r_col = (np.random.default_rng(s) for s in seeds)

@@ -392,6 +392,13 @@ class LoadedTruth:
     point_kind: np.ndarray | None = None
 
     @property
+    def params(self):
+        """The generator's parameters (:class:`~treeskel.synth.SynthParams`), when ``truth.json`` has them."""
+        from treeskel.synth.params import SynthParams
+
+        return SynthParams.model_validate(self.info["params"]) if "params" in self.info else None
+
+    @property
     def ground_transform(self) -> np.ndarray:
         return np.asarray(self.info["ground_transform"])
 
