@@ -238,6 +238,12 @@ class _PatchedFile(io.RawIOBase):
         super().close()
 
 
-def open_reader(path: str, patched: bytes | None):
+# Layered LAZ (point formats 6-10) can skip decoding the fields treeskel does not keep.
+_DS = laspy.DecompressionSelection
+KEPT_FIELDS = _DS.XY_RETURNS_CHANNEL | _DS.Z | _DS.CLASSIFICATION | _DS.INTENSITY | _DS.RGB | _DS.ALL_EXTRA_BYTES
+
+
+def open_reader(path: str, patched: bytes | None) -> laspy.LasReader:
+    """laspy reader over the file, or over the file with its repaired header."""
     stream = open(path, "rb") if patched is None else io.BufferedReader(_PatchedFile(path, patched))
-    return laspy.open(stream, laz_backend=BACKENDS)
+    return laspy.open(stream, laz_backend=BACKENDS, decompression_selection=KEPT_FIELDS)
