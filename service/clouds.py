@@ -185,17 +185,11 @@ class Clouds:
                 raise Problem(415, "format-mismatch", "Declared format does not match the file",
                               f"declared {declared!r} but the file is {actual!r}")
             sha_key = self.s.key("cloudsha", owner, staged.sha256)
-            existing = self.r.get(sha_key)
-            if existing:
-                rec = self.get_owned(existing, owner)
-                if rec is not None:
-                    staged.path.unlink(missing_ok=True)
-                    return rec, False
-            cloud_id = uuid.uuid4().hex
-            if not self.r.set(sha_key, cloud_id, nx=True) and not self._replace_stale(sha_key, owner, cloud_id):
-                # Another request stored the same bytes a moment ago: answer with that cloud.
+            existing = self._existing(sha_key, owner)
+            if existing is not None:
                 staged.path.unlink(missing_ok=True)
-                return self.get_owned(self.r.get(sha_key), owner), False
+                return existing, False
+            cloud_id = uuid.uuid4().hex
             storage_key = f"clouds/{cloud_id}/cloud.{actual}"
             self.storage.commit(staged.path, storage_key)
         except BaseException:
@@ -205,18 +199,22 @@ class Clouds:
         rec = {"id": cloud_id, "owner": owner, "sha256": staged.sha256, "format": actual, "size": str(staged.size),
                "n_points": str(info.n_points), "bounds": json.dumps(info.bounds), "storage_key": storage_key,
                "filename": staged.filename or "", "created_at": repr(now)}
-        pipe = self.r.pipeline()
-        pipe.hset(self.s.key("cloud", cloud_id), mapping=rec)
-        pipe.zadd(self.s.key("clouds", owner), {cloud_id: now})
-        pipe.execute()
+        self.r.hset(self.s.key("cloud", cloud_id), mapping=rec)
+        # The record exists before the dedupe entry points at it, so a concurrent upload of the same
+        # bytes either wins the entry or finds a complete cloud behind it.
+        if not self.r.set(sha_key, cloud_id, nx=True):
+            existing = self._existing(sha_key, owner)
+            if existing is not None:
+                self.r.delete(self.s.key("cloud", cloud_id))
+                self.storage.delete_prefix(f"clouds/{cloud_id}")
+                return existing, False
+            self.r.set(sha_key, cloud_id)  # the entry pointed at a deleted cloud
+        self.r.zadd(self.s.key("clouds", owner), {cloud_id: now})
         return public(rec), True
 
-    def _replace_stale(self, sha_key: str, owner: str, cloud_id: str) -> bool:
-        """The dedupe entry points at a deleted cloud: take it over."""
-        current = self.r.get(sha_key)
-        if current and self.get_owned(current, owner) is None and self.r.hget(self.s.key("cloud", current), "id") is None:
-            return bool(self.r.set(sha_key, cloud_id))
-        return False
+    def _existing(self, sha_key: str, owner: str) -> dict[str, Any] | None:
+        cloud_id = self.r.get(sha_key)
+        return self.get_owned(cloud_id, owner) if cloud_id else None
 
     def delete(self, cloud: dict[str, Any], owner: str) -> None:
         self.storage.delete_prefix(f"clouds/{cloud['id']}")

@@ -128,3 +128,19 @@ def test_multipart_without_file_part(client):
 def test_wrong_content_type(client):
     r = client.post("/v1/clouds", json={"x": 1})
     assert r.status_code == 415 and r.headers["content-type"].startswith(PROBLEM)
+
+
+def test_concurrent_identical_uploads_make_one_cloud(stack, token):
+    from concurrent.futures import ThreadPoolExecutor
+    data = ply_bytes(XYZ + 21)
+    clouds = len(stack.stored_clouds())
+
+    def send(_):
+        with stack.client(token) as c:
+            return _upload_raw(c, data)
+
+    with ThreadPoolExecutor(10) as pool:
+        answers = list(pool.map(send, range(10)))
+    assert sorted(r.status_code for r in answers) == [200] * 9 + [201]
+    assert len({r.json()["id"] for r in answers}) == 1
+    assert len(stack.stored_clouds()) == clouds + 1
