@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.conftest import SHARED_DATA
+from tests.conftest import REPO, SHARED_DATA
 from treeskel import io
 from treeskel.errors import CloudReadError
 
@@ -110,7 +110,7 @@ class Child:
         env = dict(os.environ, RUST_BACKTRACE="0")
         self.proc = subprocess.Popen(
             [sys.executable, "-c", CHILD, str(MEMORY_LIMIT)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, cwd=REPO,
         )  # fmt: skip
 
     def read(self, path: Path) -> dict:
