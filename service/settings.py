@@ -40,7 +40,6 @@ class Settings(BaseSettings):
     retry_after_seconds: int = Field(30, ge=1, description="Retry-After sent with 429.")
     upload_expiry_seconds: int = Field(24 * 3600, ge=60, description="Unfinished resumable uploads expire after this.")
     idempotency_ttl_seconds: int = Field(24 * 3600, ge=60, description="How long an Idempotency-Key is remembered.")
-    page_size_max: int = Field(100, ge=1)
 
     soft_time_limit: int = Field(1800, ge=1, description="A job is told to stop after this many seconds (failed: time limit).")
     hard_time_limit: int = Field(1900, ge=1, description="A job's process is killed after this many seconds.")
