@@ -159,7 +159,7 @@ RESERVED = {"x", "y", "z", "red", "green", "blue", "intensity"}
 
 
 def writable_field(key: str, values: np.ndarray, n: int, reserved: set[str]) -> np.ndarray:
-    """A field as a PLY/LAS storable array: bool -> uint8, 64-bit ints narrowed when they fit."""
+    """A field as a PLY/LAS storable array: bool -> uint8, 64-bit ints narrowed when they fit, float16 -> float32."""
     if not key or any(c.isspace() for c in key):
         raise CloudWriteError(f"field name {key!r} must be non-empty without spaces")
     if key.lower() in reserved:
@@ -179,6 +179,8 @@ def writable_field(key: str, values: np.ndarray, n: int, reserved: set[str]) -> 
         raise CloudWriteError(f"field {key!r} has 64-bit integers too large to store")
     if a.dtype.kind not in "iuf":
         raise CloudWriteError(f"field {key!r} has unsupported type {a.dtype}")
+    if a.dtype.kind == "f" and a.dtype.itemsize not in (4, 8):  # float16, longdouble
+        return a.astype(np.float32 if a.dtype.itemsize < 4 else np.float64)
     return native(a)
 
 
