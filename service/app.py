@@ -9,6 +9,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import redis
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
@@ -16,7 +17,7 @@ from pydantic import BaseModel
 
 from service.deps import Services
 from service.metrics import Metrics
-from service.problems import MEDIA_TYPE, ProblemDetail, install_handlers
+from service.problems import MEDIA_TYPE, Problem, ProblemDetail, install_handlers, problem_response
 from service.routers import clouds, jobs, ops, results, tus
 from service.settings import Settings, get_settings
 from treeskel import __version__
@@ -74,6 +75,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.services = services
     app.state.metrics = Metrics(services)
     install_handlers(app)
+
+    @app.exception_handler(redis.RedisError)
+    async def _redis_down(request, exc):  # the record store is away: a retryable 503, not a 500
+        return problem_response(Problem(503, "unavailable", "Service Unavailable", "the job store (Redis) is not reachable",
+                                        headers={"Retry-After": "10"}), request)
+
     for module in (clouds, tus, jobs, results, ops):
         app.include_router(module.router)
     app.add_middleware(_Observe, metrics=app.state.metrics)

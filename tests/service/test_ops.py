@@ -61,3 +61,17 @@ def test_cors_exposes_location_etag_and_tus_headers(stack):
     assert {"location", "etag", "upload-offset", "tus-resumable", "upload-length", "retry-after"} <= exposed
     other = httpx.get(stack.base + "/livez", headers={"Origin": "https://evil.example"})
     assert "access-control-allow-origin" not in other.headers
+
+
+def test_redis_down_is_a_retryable_503_problem(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    app = create_app(Settings(redis_url="redis://127.0.0.1:1/0", storage_dir=tmp_path))
+    with TestClient(app) as c:
+        r = c.get("/v1/jobs", headers={"Authorization": "Bearer tsk_x"})
+        assert r.status_code == 503 and r.headers["Retry-After"] and r.headers["content-type"].startswith(PROBLEM)
+        assert c.get("/livez").status_code == 200
+        assert c.get("/readyz").status_code == 503
