@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from treeskel import io
 from treeskel.cloud import Cloud
@@ -218,3 +220,23 @@ def test_text_without_line_breaks_is_refused(tmp_path, monkeypatch):
     path.write_bytes(b"1 2 3\n" + b"4 " * 5000)
     with pytest.raises(CloudReadError, match="longer than 1,000 bytes"):
         io.read(path)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    n=st.integers(1, 200),
+    sep=st.sampled_from([" ", "\t", ",", ", ", ";", "  "]),
+    header=st.sampled_from([None, "x{s}y{s}z", '"X"{s}"Y"{s}"Z"', "//X{s}Y{s}Z"]),
+    newline=st.sampled_from(["\n", "\r\n"]),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_xyz_text_property(n, sep, header, newline, seed):
+    import tempfile
+    from pathlib import Path
+
+    pts = np.random.default_rng(seed).uniform(-6e5, 6e6, (n, 3))
+    lines = ([header.format(s=sep)] if header else []) + [sep.join(repr(float(v)) for v in row) for row in pts]
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "p.txt"
+        path.write_text(newline.join(lines) + newline, newline="")
+        np.testing.assert_array_equal(io.read(path).xyz, pts)
