@@ -45,7 +45,11 @@ def hole_mask(rng, xyz, nrm, seg_axis, n_axes, hole_rate, trunk_top):
     if hole_rate <= 0:
         return np.ones(len(xyz), dtype=bool)
     field = fourier_field(rng, 3, 10, (0.12, 0.6))
-    score = field(xyz)
+    fine = fourier_field(rng, 3, 6, (0.03, 0.1))
+    # large patches, smaller ones, and ragged edges (thinning where the score is near the cut)
+    score = (
+        field(xyz) + np.float32(0.45) * fine(xyz) + np.float32(0.2) * rng.standard_normal(len(xyz), dtype=np.float32)
+    )
     z = xyz[:, 2]
     high = np.clip((z - 2.0) / 3.0, 0, 1).astype(np.float32)
     score -= 0.9 * high * np.maximum(nrm[:, 2], 0)
@@ -120,7 +124,8 @@ def fringe_points(rng, n, xyz, nrm, radius):
     thin = np.flatnonzero(radius < 0.03)
     if n == 0 or len(thin) == 0:
         return np.empty((0, 3)), np.empty((0, 3), np.float32)
-    w = 1.0 / np.maximum(radius[thin], 0.002)
+    # thin wood seen against the sky: mostly on the upper side, as the cameras look up into the crown
+    w = (0.4 + np.maximum(nrm[thin, 2], 0)) / np.maximum(radius[thin], 0.002)
     src = thin[rng.choice(len(thin), n, p=w / w.sum())]
     off = 0.003 + np.abs(rng.normal(0, 0.01, n))
     pts = xyz[src] + nrm[src] * off[:, None] + rng.normal(0, 0.003, (n, 3))
