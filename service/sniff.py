@@ -137,15 +137,15 @@ def _sniff_ply(path, size: int) -> CloudInfo:
 
 def _binary_bounds(path, offset: int, n: int, dtype: np.dtype, cols, scale=(1.0, 1.0, 1.0), shift=(0.0, 0.0, 0.0)):
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    data = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=(n,))
-    for start in range(0, n, CHUNK_POINTS):
-        block = data[start:start + CHUNK_POINTS]
-        for i, col in enumerate(cols):
-            values = block[col].astype(np.float64) * scale[i] + shift[i]
-            if not np.isfinite(values).all():
-                raise _broken(f"coordinate {col} has non-finite values (NaN or infinity)")
-            lo[i], hi[i] = min(lo[i], values.min()), max(hi[i], values.max())
-    del data
+    with open(path, "rb") as f:
+        f.seek(offset)
+        for start in range(0, n, CHUNK_POINTS):
+            block = np.fromfile(f, dtype=dtype, count=min(CHUNK_POINTS, n - start))
+            for i, col in enumerate(cols):
+                values = block[col].astype(np.float64) * scale[i] + shift[i]
+                if not np.isfinite(values).all():
+                    raise _broken(f"coordinate {col} has non-finite values (NaN or infinity)")
+                lo[i], hi[i] = min(lo[i], values.min()), max(hi[i], values.max())
     return tuple(map(float, lo)), tuple(map(float, hi))
 
 
