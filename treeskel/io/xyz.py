@@ -154,21 +154,26 @@ def read_xyz(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
     """Read an XYZ text file (see :func:`treeskel.io.read`)."""
     name, size = display_name(path), file_size(path)
     names, ncols, start, first_line, sep = _layout(path, name, size)
-    blocks = []
-    total = 0
     with open(path, "rb") as f:
+        # A cheap newline count first, so rows are parsed straight into one array (no list of blocks
+        # to concatenate); blank and comment lines only make the estimate a little high.
+        f.seek(start)
+        estimate = min(_text.count_lines(f), max_points + 1)
+        data = np.empty((estimate, ncols), dtype=np.float64)
+        total = 0
         f.seek(start)
         for block in _text.iter_rows(f, ncols, name=name, first_line=first_line, skip_comments=True):
-            total += len(block)
-            if total > max_points:
+            if total + len(block) > max_points:
                 raise CloudReadError(
                     f"{name}: more than the limit of {max_points:,} points (raise max_points to read it)"
                 )
-            blocks.append(block)
+            if total + len(block) > len(data):  # the file grew while we read it
+                data = np.concatenate([data[:total], np.empty((total + len(block) - len(data), ncols))])
+            data[total : total + len(block)] = block
+            total += len(block)
     if total == 0:
         raise CloudReadError(f"{name}: no points")
-    data = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
-    del blocks
+    data = data[:total]
     xyz_i, colour_i, intensity_i, extra_i = _roles(names, ncols, name)
     if names is None and ncols >= 6 and _looks_like_colour(data[:, 3:6]):
         colour_i = [3, 4, 5]
