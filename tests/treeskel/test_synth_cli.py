@@ -10,7 +10,7 @@ from treeskel.io import read
 from treeskel.synth import UTM_OFFSET, SynthParams, load_truth, make_tree
 
 
-@pytest.mark.parametrize("ext", ["ply", "laz"])
+@pytest.mark.parametrize("ext", ["ply", "las", "laz"])
 def test_synth_writes_cloud_and_truth(tmp_path, ext):
     out = tmp_path / f"tree.{ext}"
     rc = main(["synth", "--seed", "4", "--points", "12000", "--offset", "utm", "--tilt", "3", "--with-labels",
