@@ -117,6 +117,11 @@ class TrunkParams(BaseModel):
         description="The stem ends at the first slice where the points in that shell outnumber the trunk points by this "
         "factor (scaffolds leave there).",
     )
+    refine_nodes: bool = Field(
+        True,
+        description="Root the graph at the stem foot, give each leading branch a trunk node at the height where its axis "
+        "meets the trunk, and fold trunk slices above the last junction into it (False: slice centres only, the paper).",
+    )
     core_radius: float = Field(0.4, gt=0, lt=1, description="Core of a slice, as a fraction of the trunk radius.")
     core_fraction: float = Field(
         0.05, gt=0, le=1,
@@ -133,9 +138,10 @@ class NodeParams(BaseModel):
     n_init: int = Field(1, ge=1, le=50, description="k-means restarts (fixed so runs are deterministic and bounded).")
     max_iter: int = Field(100, ge=1, le=1000, description="k-means iterations per run.")
     chunk_points: int = Field(
-        0, ge=0,
+        20000, ge=0,
         description="Split the points into spatial blocks of at most this many and run k-means per block, with the "
-        "same clusters per voxel (0: one k-means over all points, the paper's behaviour).",
+        "same clusters per voxel, so the cost grows linearly (0: one k-means over all points, the paper's behaviour; "
+        "bench/bench_accuracy.py shows both score alike).",
     )
     split_disconnected: bool = Field(
         True,
@@ -164,7 +170,7 @@ class GraphParams(BaseModel):
         description="Second pass attaching components still disconnected after Dijkstra across larger gaps (holes in "
         "the cloud, the paper's named weakness); False is the paper's behaviour.",
     )
-    bridge_max_gap: float = Field(0.3, gt=0, le=5, description="Largest hole bridged, m.")
+    bridge_max_gap: float = Field(0.5, gt=0, le=5, description="Largest hole bridged, m.")
     bridge_direction_weight: float = Field(
         1.0, ge=0, le=10,
         description="How much a bridge across a hole is penalised for not following the direction of the branch it "
@@ -175,9 +181,13 @@ class GraphParams(BaseModel):
         description="A subtree on the trunk with fewer than this fraction of the branch points that touches a larger "
         "leading branch is merged into it (0 keeps every subtree, the paper's behaviour).",
     )
+    tip_nodes: bool = Field(
+        True, description="Give every branch end a node at the far end of its last cluster (False: cluster centres only, the paper)."
+    )
     min_spur_length: float = Field(
-        0.0, ge=0, le=2,
-        description="Side spurs (leaf chains off a fork) shorter than this are folded into their fork node, m (0: keep).",
+        0.15, ge=0, le=2,
+        description="Side spurs (leaf chains off a branch fork) shorter than this are folded into their fork, m: a "
+        "cluster on the flank of a branch hanging off the path is a false fork (0: keep, the paper's behaviour).",
     )
 
 
