@@ -316,7 +316,7 @@ def design(
     """Draw one tree. With ``central_leader`` the last leading branch is a near-vertical leader
     continuing the trunk (the classic pyramid crown of meadow orchards); the others are scaffolds
     at 40-70 deg from vertical."""
-    size = rng.uniform(0.85, 1.15)
+    size = rng.uniform(0.95, 1.3)
     cd = CrownDesigner(rng, pipe_exponent, size)
     a = pipe_exponent
     # --- trunk ----------------------------------------------------------------------------
