@@ -238,7 +238,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     "meadow_high_stem": dict(
         min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
-        competing_min_ratio=0.5, competing_min_order=2, codominant_min_ratio=0.8, codominant_min_order=2,
+        competing_min_ratio=0.5, competing_min_order=2, competing_min_reach_share=0.5, codominant_min_ratio=0.8, codominant_min_order=2,
         inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2,
         crotch_max_angle_deg=30.0, crotch_min_ratio=0.5, crotch_min_order=1,
@@ -250,7 +250,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     "central_leader": dict(
         min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
-        competing_min_ratio=0.5, competing_min_order=1, codominant_min_ratio=0.75, codominant_min_order=1,
+        competing_min_ratio=0.5, competing_min_order=1, competing_min_reach_share=0.5, codominant_min_ratio=0.75, codominant_min_order=1,
         inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2,
         crotch_max_angle_deg=35.0, crotch_min_ratio=0.5, crotch_min_order=1,
@@ -303,6 +303,7 @@ class PruningParams(BaseModel):
     sprout_min_order: int | None = _pf(1, 20, "Water sprout: order at least this (2: on a scaffold, not on the stem).")
     competing_min_ratio: float | None = _pf(0, 2, "Competing: diameter over this share of the parent's at the junction (Gilman: under half is a well-attached branch).")
     competing_min_order: int | None = _pf(1, 20, "Competing: applied from this order (meadow trees keep thick scaffolds on the stem: 2; central leader: 1).")
+    competing_min_reach_share: float | None = _pf(0, 10, "Competing and co-dominant: the branch reaches at least this share as far as the one carrying its parent on (a rival for the lead, not a stub beside it).")
     codominant_min_ratio: float | None = _pf(0, 2, "Co-dominant fork: a side child at least this share of the continuing child's diameter (neither dominates).")
     codominant_min_order: int | None = _pf(1, 20, "Co-dominant fork: applied from this order.")
     inward_min_radial_angle_deg: float | None = _pf(90, 180, "Inward: radial angle at least this, deg (180 points straight at the trunk; 135 tolerates branches along the crown surface).")
