@@ -169,6 +169,12 @@ def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool) 
         "fp_rules": [[h.rule for h in c.rules] for i, c in enumerate(report.candidates) if i not in {a for a, _, _ in m}],
         "cut_dist": [d for _, _, d in m],
     }
+    # Is the planted branch in the graph at all (half of its skeleton nodes within 5 cm of a graph node)?
+    tl = apply_transform(np.array(tree.skeleton.transform), np.array([n.xyz for n in tree.skeleton.nodes]))
+    index = {n.id: k for k, n in enumerate(tree.skeleton.nodes)}
+    est = cKDTree(apply_transform(np.array(graph.transform), np.array([n.xyz for n in graph.nodes])))
+    out["present"] = [bool(np.median(est.query(tl[[index[i] for i in d["node_ids"]]])[0]) < 0.05) if d["node_ids"] else False
+                      for d in tree.pruning_truth]
     tm = graph.trunk
     out["trunk05"] = abs(tm.diameter_05 - tree.trunk_diameter_05) * 1000 if tm and tm.diameter_05 else np.nan
     out["trunk13"] = abs(tm.diameter_13 - tree.trunk_diameter_13) * 1000 if tm and tm.diameter_13 else np.nan
@@ -205,6 +211,10 @@ def summarise(name: str, rows: list[dict]) -> dict:
         for k, f in zip(r["kinds"], r["found"], strict=True):
             by_kind.setdefault(k, []).append(f)
     s["recall_by_kind"] = {k: f"{sum(v)}/{len(v)}" for k, v in sorted(by_kind.items())}
+    present = [(f, p) for r in rows for f, p in zip(r["found"], r["present"], strict=True)]
+    n_present = sum(p for _, p in present)
+    s["present"] = f"{n_present}/{len(present)}"
+    s["recall_present"] = sum(f for f, p in present if p) / n_present if n_present else float("nan")
     fp: dict[str, int] = {}
     for r in rows:
         for rules in r["fp_rules"]:
@@ -215,6 +225,7 @@ def summarise(name: str, rows: list[dict]) -> dict:
           f"{tp}/{nt} defects found (recall {s['recall']:.3f}); this season's selection: precision "
           f"{s['precision_selected']:.3f}, recall {s['recall_selected']:.3f}")
     print(f"recall by kind: {s['recall_by_kind']}; unmatched candidates by first rule: {fp}")
+    print(f"planted branches present in the graph: {s['present']}; recall over those: {s['recall_present']:.3f}")
     print(f"trunk diameter error: 0.5 m mean {s['trunk05_mean']:.2f} mm (max {s['trunk05_max']:.2f}), "
           f"1.3 m mean {s['trunk13_mean']:.2f} mm (max {s['trunk13_max']:.2f})")
     print(f"branch diameter MAE (>= 2 cm): {s['branch_mae']:.2f} mm over {s['n_diam']} nodes")
@@ -271,8 +282,8 @@ def main(argv=None) -> int:
                 if args.dump:
                     out = Path(args.dump)
                     out.mkdir(parents=True, exist_ok=True)
-                    (out / f"{seed}_{mode}.json").write_text(g.model_dump_json())
-                    (out / f"{seed}_truth.json").write_text(json.dumps(tree.pruning_truth))
+                    (out / f"{seed}_{mode}_graph.json").write_text(g.model_dump_json())
+                    (out / f"{seed}_pruning_truth.json").write_text(json.dumps(tree.pruning_truth))
                 r = evaluate(g, tree, truth_desc, params, with_angles=(mode != "truth"))
             except Exception as err:  # a benchmark reports a failure and goes on
                 line += f"; {mode} failed: {type(err).__name__}: {err}"

@@ -8,9 +8,9 @@ import numpy as np
 from treeskel.geometry.topology import RawSegment, Topology
 from treeskel.schema import Segment
 
-#: Children at least this share of the thickest child's diameter count as equally thick when
+#: Children bearing at least this share of the wood of the child bearing most count as equals when
 #: choosing which one carries the parent's axis on (then the straightest does).
-CODOMINANT_SHARE = 0.8
+CODOMINANT_SHARE = 0.6
 #: A child reaching less than this share of its longest sibling's reach never carries the axis on.
 CARRIER_MIN_REACH = 0.5
 
@@ -128,7 +128,16 @@ def measure_segments(
     for k in np.argsort(topo.depth, kind="stable"):
         p = topo.parent[k]
         anchor_depth[k] = topo.depth[k] if (topo.is_trunk[k] or p < 0) else anchor_depth[p]
+    # Wood volume carried by each node's subtree, the edge into it included (frusta).
+    wood = np.zeros(len(topo.ids))
+    for k in np.argsort(-topo.depth, kind="stable"):
+        p = topo.parent[k]
+        if p >= 0:
+            r1, r2 = radius[p], radius[k]
+            wood[k] += np.pi * (topo.depth[k] - topo.depth[p]) * (r1 * r1 + r1 * r2 + r2 * r2) / 3.0
+            wood[p] += wood[k]
     order = {0: 0}
+    on_stem_line = {0: True}  # the trunk and the chain of carriers continuing it
     for seg in raw[1:]:
         j = seg.junction
         siblings = by_junction.get(j, [seg])
@@ -143,18 +152,24 @@ def measure_segments(
             if len(ok) > 1:
                 ok = [s for s in ok if (jangle[s.id] or 0.0) <= continuation_max_angle]
             if ok:
-                thickest = max(radius[s.chain[0]] for s in ok)
-                near = [s for s in ok if radius[s.chain[0]] >= CODOMINANT_SHARE * thickest]
+                # The carrier bears most of the wood beyond the fork (a fitted radius right at a fork
+                # is a blend of parent and children; the subtree's volume is not). Of children bearing
+                # nearly as much as the most, the straightest.
+                most = max(wood[s.chain[0]] for s in ok)
+                near = [s for s in ok if wood[s.chain[0]] >= CODOMINANT_SHARE * most]
                 best = min(near, key=lambda s: (round(jangle[s.id] or 0.0, 6), s.id))
         seg.continues_parent = best is seg
         if seg.parent_segment is None or seg.parent_segment == 0 or (j >= 0 and topo.is_trunk[j]):
             seg.order = 1
         elif j >= 0 and topo.depth[j] - anchor_depth[j] < crown_base_length:
             seg.order = 1  # a fork at the crown base: the stem ended just below it, these are scaffolds
+        elif best is None and on_stem_line.get(seg.parent_segment, False):
+            seg.order = 1  # the line carrying the stem on splits with no child carrying it further
         else:
             parent_order = order.get(seg.parent_segment, 1)
             seg.order = parent_order if seg.continues_parent else parent_order + 1
         order[seg.id] = seg.order
+        on_stem_line[seg.id] = seg.continues_parent and on_stem_line.get(seg.parent_segment, False)
     out: list[Segment] = []
     for seg in raw:
         chain = seg.chain
