@@ -59,30 +59,36 @@ class CrownDesigner:
         self.obstacles: dict = {}  # key -> (points every ~2 cm, radius there)
 
     def add_obstacle(self, key, pts: np.ndarray, radius) -> None:
+        from scipy.spatial import cKDTree
+
         seg = np.diff(pts, axis=0)
         L = np.linalg.norm(seg, axis=1)
         k = np.maximum(1, np.ceil(L / 0.02).astype(int))
         j = np.repeat(np.arange(len(L)), k)
         f = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)) / k[j]
         r = np.broadcast_to(np.asarray(radius, float), (len(pts),))
-        self.obstacles[key] = (pts[j] + f[:, None] * seg[j], r[j] + f * (r[j + 1] - r[j]) if len(pts) > 1 else r[j])
+        P = pts[j] + f[:, None] * seg[j]
+        R = r[j] + f * (r[j + 1] - r[j])
+        self.obstacles[key] = (P, R, cKDTree(P), P.min(axis=0) - R.max(), P.max(axis=0) + R.max())
 
-    def conflict(self, pts: np.ndarray, s: np.ndarray, r: float, exclude, margin: float = 0.04) -> float | None:
+    def conflict(self, pts: np.ndarray, s: np.ndarray, r: float, exclude, margin: float = 0.04,
+                 skip: float = 0.15) -> float | None:  # fmt: skip
         """Arc length of the first place where a tube of radius r along pts comes within
-        ``margin`` of another major branch's bark (None: clear). The first 15 cm are not checked."""
-        from scipy.spatial import cKDTree
-
-        items = [v for k, v in self.obstacles.items() if k != exclude]
-        if not items:
-            return None
-        P = np.vstack([v[0] for v in items])
-        R = np.concatenate([v[1] for v in items])
-        far = s > 0.15
+        ``margin`` of another major branch's bark (None: clear). The first ``skip`` m are not checked."""
+        far = s > skip
         if not far.any():
             return None
-        d, i = cKDTree(P).query(pts[far], k=1)
-        bad = np.flatnonzero(d - R[i] - r < margin)
-        return None if len(bad) == 0 else float(s[far][bad[0]])
+        q, sq = pts[far], s[far]
+        lo, hi = q.min(axis=0) - r - margin, q.max(axis=0) + r + margin
+        first = None
+        for key, (_, R, tree, olo, ohi) in self.obstacles.items():
+            if key == exclude or np.any(hi < olo) or np.any(lo > ohi):
+                continue
+            d, i = tree.query(q, k=1)
+            bad = np.flatnonzero(d - R[i] - r < margin)
+            if len(bad) and (first is None or sq[bad[0]] < first):
+                first = float(sq[bad[0]])
+        return first
 
     # --- minor shoots -------------------------------------------------------------------
     def minor(self, parent: Axis, j: int, r0: float, kind: str, d0: np.ndarray, length: float) -> Axis:
@@ -95,6 +101,11 @@ class CrownDesigner:
             up = rng.uniform(-0.2, 0.8)
             trop, curv, lo, hi = (lambda f, up=up: up), 0.9, -35.0, 85.0
         pts, s = grow(rng, start, d0, max(length, first + 0.02), MINOR_STEP, first, curv, trop, lo, hi)
+        # a shoot does not grow through other wood: it stops short of it
+        hit = self.conflict(pts, s, r0, exclude=parent.id, margin=0.005, skip=first)
+        if hit is not None:
+            end = max(2, int(np.searchsorted(s, hit - 0.02)))
+            pts, s = pts[:end], s[:end]
         tip = max(0.0012, 0.3 * r0)
         r = r0 + (tip - r0) * (s / s[-1])
         ax = self.b.add(
