@@ -177,9 +177,9 @@ class GraphParams(BaseModel):
         "links (0: nearest link only).",
     )
     merge_small_leading: float = Field(
-        0.01, ge=0, lt=1,
-        description="A subtree on the trunk with fewer than this fraction of the branch points that touches a larger "
-        "leading branch is merged into it (0 keeps every subtree, the paper's behaviour).",
+        0.15, ge=0, lt=1,
+        description="A subtree on the trunk with fewer than this fraction of the points of a leading branch it touches "
+        "is a piece of that branch and is merged into it (0 keeps every subtree, the paper's behaviour).",
     )
     tip_nodes: bool = Field(
         True, description="Give every branch end a node at the far end of its last cluster (False: cluster centres only, the paper)."
