@@ -79,7 +79,7 @@ def find_leading_branches(
     centres: np.ndarray,
     node_points: np.ndarray,
     adjacency: Adjacency,
-    merge_small: float = 0.01,
+    merge_small: float = 0.15,
 ) -> LeadingBranches:
     """Split the node tree into leading branches.
 
@@ -95,7 +95,7 @@ def find_leading_branches(
     adjacency : Adjacency
         Node pairs within the graph's ``max_gap`` (where a small subtree may be re-hung).
     merge_small : float
-        Subtrees with fewer than this fraction of all branch points are merged when they touch a bigger one.
+        A subtree with fewer than this fraction of the points of a leading branch it touches is merged into it.
 
     Returns
     -------
@@ -128,7 +128,7 @@ def find_leading_branches(
     if merge_small > 0 and total > 0 and adjacency is not None and len(adjacency.i):
         bases = np.unique(top[branch])
         size = np.bincount(top[branch], weights=node_points[branch], minlength=n)
-        small = [b for b in bases if size[b] < merge_small * total]
+        small = list(bases)
         for b in sorted(small, key=lambda b: (size[b], b)):
             members = top == b
             if not members.any():
@@ -140,7 +140,8 @@ def find_leading_branches(
             own = np.concatenate([i[side_i], j[side_j]])
             other = np.concatenate([j[side_i], i[side_j]])
             dist = np.concatenate([d[side_i], d[side_j]])
-            bigger = size[top[other]] > size[b]
+            # Only into a branch this one is a small piece of.
+            bigger = size[b] < merge_small * size[top[other]]
             if not bigger.any():
                 continue
             k = np.nonzero(bigger)[0][np.argmin(dist[bigger])]
