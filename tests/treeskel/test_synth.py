@@ -191,6 +191,16 @@ def test_save_and_load_truth(tree, tmp_path):
     assert back.params == tree.params
 
 
+def test_parameters_are_validated():
+    from pydantic import ValidationError
+
+    for bad in ({"n_points": 9_999}, {"hole_rate": 0.6}, {"n_leading": 2}, {"clear_stem": 2.5},
+                {"ground_share": 0.8, "fringe_rate": 0.2}, {"colour": True, "typo": 1}):  # fmt: skip
+        with pytest.raises(ValidationError):
+            SynthParams(**bad)
+    assert SynthParams(ground=False, ground_share=0.8, fringe_rate=0.05).ground_share == 0.8
+
+
 def test_no_colour_no_ground():
     t = make_tree(SynthParams(seed=2, n_points=15_000, colour=False, ground=False, defects=False))
     assert t.cloud.rgb is None

@@ -102,7 +102,8 @@ def params_from_args(args: argparse.Namespace):
         return SynthParams(**values)
     except ValidationError as err:
         e = err.errors()[0]
-        raise ParameterError(f"{'.'.join(map(str, e['loc']))}: {e['msg']}") from None
+        where = ".".join(map(str, e["loc"]))
+        raise ParameterError(f"{where}: {e['msg']}" if where else e["msg"]) from None
 
 
 def run(args: argparse.Namespace) -> int:

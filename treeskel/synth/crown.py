@@ -334,7 +334,7 @@ def design(
     zone = rng.uniform(0.2, 0.45)
     n_j = n_leading - 1
     heights = clear_stem + zone * np.linspace(0, 1, n_j) ** rng.uniform(0.8, 1.2)
-    lean = np.radians(rng.uniform(0, 3))
+    lean = np.radians(rng.uniform(0, 5))
     lean_az = rng.uniform(0, 2 * np.pi)
     d0 = np.array([np.sin(lean) * np.cos(lean_az), np.sin(lean) * np.sin(lean_az), np.cos(lean)])
     tpts, ts = grow(

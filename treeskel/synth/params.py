@@ -17,7 +17,7 @@ pydantic_core._pydantic_core.ValidationError: 1 validation error for SynthParams
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 UTM_OFFSET = (512345.0, 5401234.0, 310.0)
 
@@ -71,3 +71,12 @@ class SynthParams(BaseModel):
         True, description="Plant pruning defects (water sprout, competing, inward, crossing, hanger)."
     )
     n_defects: int | None = Field(None, ge=0, le=8, description="Planted defects; None: drawn from 2-5.")
+
+    @model_validator(mode="after")
+    def _tree_keeps_points(self) -> SynthParams:
+        other = self.fringe_rate + self.outlier_rate + (self.ground_share if self.ground else 0.0)
+        if other > 0.85:
+            raise ValueError(
+                f"ground_share + fringe_rate + outlier_rate is {other:.2f}: at most 0.85, the tree needs points too"
+            )
+        return self
