@@ -1,9 +1,11 @@
 # One image for the API and the workers: `uvicorn service.app:app` or `celery -A worker.app worker`.
 FROM python:3.11-slim
 
-# open3d needs OpenMP (libgomp1) and libusb at import time.
+# open3d's Python module links OpenMP (libgomp1), libusb, and GL/EGL/X11 client libraries at import
+# time (even headless); slim images have none of them.
 RUN apt-get update \
- && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends libgomp1 libusb-1.0-0 \
+ && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends \
+      libgomp1 libusb-1.0-0 libgl1 libegl1 libx11-6 \
  && rm -rf /var/lib/apt/lists/*
 
 RUN useradd --create-home --uid 10001 treeskel \

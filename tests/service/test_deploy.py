@@ -46,7 +46,9 @@ def test_compose_shares_storage_and_settings_and_has_healthchecks():
 
 def test_dockerfile_is_one_non_root_image_with_open3d_libraries_and_models():
     text = (REPO / "Dockerfile").read_text()
-    assert "libgomp1" in text and "libusb-1.0-0" in text
+    # What open3d's pybind module links against outside its wheel (checked with ldd on open3d 0.20).
+    for package in ("libgomp1", "libusb-1.0-0", "libgl1", "libegl1", "libx11-6"):
+        assert package in text, package
     users = [line.split()[1] for line in text.splitlines() if line.startswith("USER ")]
     assert users and users[-1] not in ("root", "0")
     train = text.index("treeskel train")
