@@ -50,7 +50,8 @@ services:
       api:
         condition: service_started
     healthcheck:
-      test: ["CMD-SHELL", "celery -A worker.app inspect ping -d worker@$$HOSTNAME --timeout 10 | grep -q pong"]
+      # The worker's own heartbeat key in Redis (the one /readyz counts).
+      test: ["CMD", "python", "-c", "import socket, redis; from service.settings import get_settings; s = get_settings(); raise SystemExit(0 if redis.Redis.from_url(s.redis_url).exists(s.key('worker', 'worker@' + socket.gethostname())) else 1)"]
       interval: 30s
       timeout: 20s
       retries: 3
