@@ -240,3 +240,22 @@ def test_xyz_text_property(n, sep, header, newline, seed):
         path = Path(d) / "p.txt"
         path.write_text(newline.join(lines) + newline, newline="")
         np.testing.assert_array_equal(io.read(path).xyz, pts)
+
+
+@pytest.mark.parametrize("eight_bit", [True, False])
+def test_las_colour_width_is_decided_by_the_values(tmp_path, eight_bit):
+    import laspy
+
+    n = 600_000  # several read chunks, the first one without any bright value
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    las = laspy.LasData(header)
+    las.x = las.y = las.z = np.zeros(n)
+    red = np.zeros(n, np.uint16)
+    red[-1] = 255 if eight_bit else 65535
+    red[-2] = 100 if eight_bit else 100 * 257
+    las.red, las.green, las.blue = red, red, np.zeros(n, np.uint16)
+    las.write(tmp_path / "c.las")
+    cloud = io.read(tmp_path / "c.las")
+    assert cloud.rgb[-1].tolist() == [255, 255, 0]
+    assert cloud.rgb[-2].tolist() == [100, 100, 0]
+    assert not cloud.rgb[:-2].any()

@@ -30,7 +30,6 @@ from treeskel.io._base import (
     DEFAULT_MAX_POINTS,
     HeaderInfo,
     check_count,
-    colour_to_uint8,
     display_name,
     file_size,
     finish_cloud,
@@ -51,6 +50,10 @@ def read_las_header(path: str) -> HeaderInfo:
     lo, hi = facts.pop("bounds")
     fmt = "laz" if facts["compressed"] else "las"
     return HeaderInfo(fmt, os.fspath(path), size, facts["point_count"], fields, (tuple(lo), tuple(hi)), facts)
+
+
+# Smaller than the shared chunk: laspy holds each chunk's raw records (30-67 bytes a point) twice.
+LAS_CHUNK_POINTS = 250_000
 
 
 def _scale_xyz(arr: np.ndarray, scales, offsets, out: np.ndarray) -> None:
@@ -78,7 +81,12 @@ def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
     check_count(name, n, min_points=min_points, max_points=max_points)
     _, patched = scan(path, name, info.file_size)
     xyz = np.empty((n, 3), dtype=np.float64)
-    rgb16 = np.empty((n, 3), dtype=np.uint16) if facts["point_format"] in COLOUR_FORMATS else None
+    has_rgb = facts["point_format"] in COLOUR_FORMATS
+    # 16-bit colour is converted chunk by chunk both ways (v/257 and v as is); the "as is" copy is
+    # dropped as soon as a value above 255 shows the file really uses 16 bits (see colour_to_uint8).
+    rgb_scaled = np.empty((n, 3), dtype=np.uint8) if has_rgb else None
+    rgb_raw = np.empty((n, 3), dtype=np.uint8) if has_rgb else None
+    rgb_max = 0
     classification = np.empty(n, dtype=np.uint8)
     intensity = np.empty(n, dtype=np.float32)
     extra: dict[str, np.ndarray] = {}
@@ -87,7 +95,7 @@ def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
         scales, offsets = reader.header.scales, reader.header.offsets
         names = list(reader.header.point_format.extra_dimension_names)
         got = 0
-        for points in reader.chunk_iterator(CHUNK_POINTS):
+        for points in reader.chunk_iterator(LAS_CHUNK_POINTS):
             m = len(points)
             if got + m > n:
                 raise CloudReadError(f"{name}: more points than the header's {n:,}")
@@ -96,9 +104,15 @@ def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
             _scale_xyz(arr, scales, offsets, xyz[sl])
             intensity[sl] = arr["intensity"]
             classification[sl] = points.classification
-            if rgb16 is not None:
+            if has_rgb:
                 for axis, dim in enumerate(("red", "green", "blue")):
-                    rgb16[sl, axis] = arr[dim]
+                    channel = arr[dim]
+                    rgb_max = max(rgb_max, int(channel.max()) if m else 0)
+                    rgb_scaled[sl, axis] = (channel.astype(np.uint32) + 128) // 257
+                    if rgb_max <= 255:
+                        rgb_raw[sl, axis] = channel
+                if rgb_max > 255:
+                    rgb_raw = None
             for key in names:
                 values = np.asarray(points[key])
                 if values.ndim != 1:
@@ -112,12 +126,12 @@ def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
     if got != n:
         raise CloudReadError(f"{name}: truncated: header claims {n:,} points, {got:,} could be read")
     rgb = None
-    if rgb16 is not None:
-        if rgb16.any():
-            rgb = colour_to_uint8(rgb16)
-        else:
+    if has_rgb:
+        if rgb_max == 0:
             facts["rgb_ignored"] = "all zero"
-        del rgb16
+        else:
+            rgb = rgb_raw if rgb_max <= 255 else rgb_scaled
+        del rgb_raw, rgb_scaled
     if not intensity.any():
         intensity = None
     # Classification is kept (as an extra field) only when a file actually classifies its points.
