@@ -19,12 +19,13 @@ from treeskel.synth.architecture import (
     MINOR_MAX_RADIUS,
     Architecture,
 )
-from treeskel.synth.crown import DEFECT_KINDS, design
+from treeskel.synth.crown import design
+from treeskel.synth.defects import DEFECT_KINDS
 from treeskel.synth.params import SynthParams
+from treeskel.synth.pruning import pruning_truth
 from treeskel.synth.surface import build_segments, sample, segment_areas
 from treeskel.synth.truth import (
     index_skeleton,
-    pruning_truth,
     reference_graph,
     segment_table,
     skeleton_graph,
