@@ -56,6 +56,8 @@ def test_pool_process_killed_mid_job_the_job_still_finishes_once(stack, client):
     try:
         job_id = _job(client, 3.0)
         attempt = _running_attempt(stack, job_id, 1)
+        running = client.get(f"/v1/jobs/{job_id}").json()
+        assert running["state"] == "running" and running["stage"] and 0 < running["progress"] < 1
         os.kill(attempt["pid"], signal.SIGKILL)
         job = _finished(client, job_id)
         assert job["state"] == "succeeded" and job["deliveries"] == 2
