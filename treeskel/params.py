@@ -41,16 +41,16 @@ class GroundParams(BaseModel):
 
 class GroundFilterParams(BaseModel):
     model_config = _FROZEN
-    n_estimators: int = Field(100, ge=1, le=1000, description="Random-forest trees (used by `treeskel train`).")
-    max_depth: int | None = Field(20, ge=1, le=100, description="Maximum tree depth (used by `treeskel train`).")
+    n_estimators: int = Field(50, ge=1, le=1000, description="Random-forest trees (used by `treeskel train`; the paper names none).")
+    max_depth: int | None = Field(16, ge=1, le=100, description="Maximum tree depth (used by `treeskel train`).")
     max_height: float = Field(0.6, gt=0, le=10, description="Points higher than this above the ground plane are tree without asking the forest, m.")
 
 
 class ColourNoiseParams(BaseModel):
     model_config = _FROZEN
     enabled: bool = Field(True, description="Run the CIELAB colour-noise forest when the cloud has colour (paper).")
-    n_estimators: int = Field(100, ge=1, le=1000)
-    max_depth: int | None = Field(20, ge=1, le=100)
+    n_estimators: int = Field(50, ge=1, le=1000, description="Random-forest trees (used by `treeskel train`; the paper names none).")
+    max_depth: int | None = Field(16, ge=1, le=100, description="Maximum tree depth (used by `treeskel train`).")
 
 
 class OutlierParams(BaseModel):
@@ -59,6 +59,10 @@ class OutlierParams(BaseModel):
     sor_std_ratio: float = Field(3.0, gt=0, le=20, description="SOR: points beyond mean + ratio * std are removed.")
     component_gap: float = Field(0.03, gt=0, le=1, description="Points closer than this are connected, m.")
     min_component_points: int = Field(200, ge=1, description="Components smaller than this, not touching the trunk, are removed.")
+    fragment_distance: float = Field(
+        0.2, ge=0, le=1,
+        description="Small components this close to the kept tree stay (twig pieces beyond a hole), m; 0: all small ones go (paper).",
+    )
 
 
 class BranchClassifierParams(BaseModel):
@@ -72,6 +76,10 @@ class BranchClassifierParams(BaseModel):
     feature_grids: tuple[float, float, float, float] = Field(
         (0.0, 0.01, 0.02, 0.0375),
         description="Voxel edge each radius is evaluated on, m (0: the subsample itself); coarser levels keep large radii cheap.",
+    )
+    predict_voxel: float = Field(
+        0.02, ge=0, le=0.2,
+        description="Classify voxels of this edge (mean features; faster and on synthetic trees slightly more accurate) instead of points, m; 0: every point (paper).",
     )
 
 

@@ -193,7 +193,7 @@ def run(
     X = features.compute(xyz[tree], bp.radii, bp.feature_grids, cylinder)
     finished("features")
 
-    major = branch_classifier.classify(models.branches.estimator, X)
+    major = branch_classifier.classify(models.branches.estimator, X, xyz[tree], bp.predict_voxel)
     labels[tree[~major]] = L.MINOR
     counts["minor"] = int((~major).sum())
     counts["major"] = int(major.sum())

@@ -29,7 +29,7 @@ from treeskel.errors import ParameterError, TreeskelError
 from treeskel.params import PipelineParams
 
 FIRST_EVALUATION_SEED = 1000
-DEFAULT_TREES = 16
+DEFAULT_TREES = 12
 
 
 def synthetic_tree(seed: int, points: tuple[int, int] = (150_000, 450_000)):
@@ -64,10 +64,11 @@ def training_rows(
 
     The ground rows come from the pipeline's own subsample, levelling and candidate band; the colour
     rows from the points that are not ground; the branch rows from the points that are tree wood
-    (trunk, minor, leading, unassigned), with the trunk cylinder fitted to them. Target 1 is ground,
-    noise and major respectively.
+    (trunk, minor, leading, unassigned), with the trunk cylinder fitted to them, as voxel rows when
+    ``params.branches.predict_voxel`` is set (target: the voxel's majority class). Target 1 is
+    ground, noise and major respectively.
     """
-    from treeskel.stages import colour_noise, features, ground_filter
+    from treeskel.stages import branch_classifier, colour_noise, features, ground_filter
     from treeskel.stages.cylinder import fit_trunk
     from treeskel.stages.ground import apply_transform, fit_ground
     from treeskel.stages.subsample import subsample
@@ -92,8 +93,10 @@ def training_rows(
     if len(wood) and (lab[wood] == L.MINOR).any():
         cyl = fit_trunk(xyz[wood], params.cylinder, seed=params.seed)
         X = features.compute(xyz[wood], params.branches.radii, params.branches.feature_grids, cyl)
-        pick = _cap(rng, len(wood), rows_per_tree)
-        rows["branches"] = (X[pick], L.is_major(lab[wood[pick]]).astype(np.int8))
+        Xv, inverse = branch_classifier.voxel_rows(xyz[wood], X, params.branches.predict_voxel)
+        yv = branch_classifier.voxel_targets(inverse, L.is_major(lab[wood]))
+        pick = _cap(rng, len(yv), rows_per_tree)
+        rows["branches"] = (Xv[pick], yv[pick])
     return rows
 
 
@@ -128,7 +131,7 @@ def train(
     seed: int = 0,
     from_clouds: Iterable[Path | str] | None = None,
     params: PipelineParams | None = None,
-    rows_per_tree: int = 20_000,
+    rows_per_tree: int = 4_000,
     tree_points: tuple[int, int] = (150_000, 450_000),
     n_jobs: int = -1,
     progress: Callable[[str], None] | None = None,

@@ -2,8 +2,15 @@
 
 The paper's forest has 200 trees of depth 30 and a minimum split of 10 (``BranchClassifierParams``).
 Class 1 is major (trunk and leading-branch wood, kept for the skeleton), class 0 minor (shoots and
-twigs). ``classify`` predicts in chunks so the probability arrays of millions of points never exist
-at once.
+twigs).
+
+Classifying every 5 mm point with 200 deep trees costs about 26 s per million points on two cores.
+By default the forest classifies voxels of ``predict_voxel`` (2 cm) instead: each voxel's row is
+the mean of its points' features and every point takes its voxel's class. On held-out synthetic
+trees this is both about 15 times faster and slightly more accurate than per-point classification
+(averaging smooths the features; see ``bench/bench_classifiers.py``); ``predict_voxel = 0``
+classifies every point as in the paper. Training uses the same rows (voxel means, the voxel's
+majority class) as classification.
 
 Examples
 --------
@@ -18,15 +25,17 @@ dtype('bool')
 from __future__ import annotations
 
 import numpy as np
-from sklearn.ensemble import RandomForestClassifier
 
 from treeskel.params import BranchClassifierParams
+from treeskel.stages.grid import voxel_centroids
 
 CHUNK = 500_000
 
 
-def make_forest(params: BranchClassifierParams | None = None, seed: int = 0, n_jobs: int = -1) -> RandomForestClassifier:
+def make_forest(params: BranchClassifierParams | None = None, seed: int = 0, n_jobs: int = -1):
     """An unfitted forest with the paper's settings (or ``params``)."""
+    from sklearn.ensemble import RandomForestClassifier
+
     params = params or BranchClassifierParams()
     return RandomForestClassifier(
         n_estimators=params.n_estimators,
@@ -37,9 +46,51 @@ def make_forest(params: BranchClassifierParams | None = None, seed: int = 0, n_j
     )
 
 
-def classify(model, X: np.ndarray) -> np.ndarray:
-    """Boolean mask, True for major-branch points."""
-    out = np.zeros(len(X), dtype=bool)
-    for start in range(0, len(X), CHUNK):
-        out[start : start + CHUNK] = model.predict(X[start : start + CHUNK]) == 1
-    return out
+def voxel_rows(xyz: np.ndarray, X: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mean feature row of every occupied voxel of edge ``size`` and each point's voxel.
+
+    ``size = 0`` returns the points' own rows and the identity.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rows, inv = voxel_rows(np.array([[0.0, 0, 0], [0.001, 0, 0], [1.0, 0, 0]]), np.array([[1.0], [3.0], [5.0]]), 0.02)
+    >>> rows.ravel().tolist(), inv.tolist()
+    ([2.0, 5.0], [0, 0, 1])
+    """
+    if size <= 0 or len(X) == 0:
+        return np.asarray(X, dtype=np.float32), np.arange(len(X))
+    _, counts, inverse = voxel_centroids(xyz, size)
+    rows = np.empty((len(counts), X.shape[1]), dtype=np.float32)
+    for j in range(X.shape[1]):
+        rows[:, j] = np.bincount(inverse, weights=X[:, j]) / counts
+    return rows, inverse
+
+
+def voxel_targets(inverse: np.ndarray, major: np.ndarray) -> np.ndarray:
+    """Majority class (1 major) of every voxel, for training rows made by :func:`voxel_rows`."""
+    counts = np.bincount(inverse)
+    return (np.bincount(inverse, weights=major.astype(np.float64)) >= 0.5 * counts).astype(np.int8)
+
+
+def classify(model, X: np.ndarray, xyz: np.ndarray | None = None, voxel: float = 0.0) -> np.ndarray:
+    """Boolean mask, True for major-branch points.
+
+    Parameters
+    ----------
+    model : fitted classifier, class 1 major
+    X : ndarray of shape (n, 20)
+        Table 1 features of the points.
+    xyz : ndarray of shape (n, 3), optional
+        Needed when ``voxel > 0``.
+    voxel : float
+        Classify voxels of this edge (mean features) instead of points; 0 classifies every point.
+    """
+    if voxel > 0 and xyz is not None:
+        rows, inverse = voxel_rows(xyz, X, voxel)
+    else:
+        rows, inverse = np.asarray(X), np.arange(len(X))
+    out = np.zeros(len(rows), dtype=bool)
+    for start in range(0, len(rows), CHUNK):
+        out[start : start + CHUNK] = model.predict(rows[start : start + CHUNK]) == 1
+    return out[inverse]

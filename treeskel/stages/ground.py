@@ -98,7 +98,7 @@ def _fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
 
 def _ransac(pts: np.ndarray, params: GroundParams, rng: np.random.Generator) -> tuple[np.ndarray, float] | None:
     cos_max = np.cos(np.radians(params.max_tilt_deg))
-    score_pts = pts if len(pts) <= 20000 else pts[rng.choice(len(pts), 20000, replace=False)]
+    score_pts = pts if len(pts) <= 5000 else pts[rng.choice(len(pts), 5000, replace=False)]
     best, best_score = None, -1
     batch = 250
     for start in range(0, params.ransac_iterations, batch):

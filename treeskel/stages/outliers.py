@@ -7,7 +7,9 @@ Components: occupied cubes of edge ``component_gap / 2`` are linked to every occ
 steps away (so points closer than the gap are always linked; points up to ~1.7 gaps apart may be),
 by a compiled union-find over a cube hash table. The component holding the most trunk points (points
 near the trunk cylinder, else the largest component) is the tree; other components stay when they
-have at least ``min_component_points`` points (a branch cut off by a hole is still tree), the rest go.
+have at least ``min_component_points`` points (a branch cut off by a hole is still tree), or when
+they come within ``fragment_distance`` of the kept ones (a twig piece beyond a hole; 0 gives the
+paper's plain removal). The rest, specks floating away from the tree, go.
 
 Examples
 --------
@@ -99,9 +101,14 @@ def components(xyz: np.ndarray, gap: float) -> np.ndarray:
 
 
 def connected_to_tree(
-    xyz: np.ndarray, gap: float = 0.03, min_points: int = 200, trunk_mask: np.ndarray | None = None
+    xyz: np.ndarray,
+    gap: float = 0.03,
+    min_points: int = 200,
+    trunk_mask: np.ndarray | None = None,
+    fragment_distance: float = 0.0,
 ) -> np.ndarray:
-    """Boolean mask, True for points kept: the tree's component and every component of ``min_points``+.
+    """Boolean mask, True for points kept: the tree's component, every component of ``min_points``+,
+    and smaller ones within ``fragment_distance`` of those (twig pieces cut off by holes).
 
     Parameters
     ----------
@@ -110,6 +117,8 @@ def connected_to_tree(
     min_points : int
     trunk_mask : ndarray of shape (n,), bool, optional
         Points known to be trunk; the component with most of them is the tree.
+    fragment_distance : float
+        0 drops every small component (the paper's behaviour).
     """
     comp = components(xyz, gap)
     if len(comp) == 0:
@@ -120,7 +129,14 @@ def connected_to_tree(
         main = int(np.argmax(np.bincount(comp[trunk_mask], minlength=len(sizes))))
     keep_comp = sizes >= min_points
     keep_comp[main] = True
-    return keep_comp[comp]
+    keep = keep_comp[comp]
+    small = np.flatnonzero(~keep)
+    if fragment_distance > 0 and len(small):
+        dist, _ = cKDTree(xyz[keep]).query(xyz[small], distance_upper_bound=fragment_distance, workers=-1)
+        near = np.zeros(len(sizes), dtype=bool)
+        near[np.unique(comp[small[np.isfinite(dist)]])] = True
+        keep |= near[comp]
+    return keep
 
 
 def remove_outliers(
@@ -132,6 +148,8 @@ def remove_outliers(
     keep = ~sor
     idx = np.flatnonzero(keep)
     tm = None if trunk_mask is None else trunk_mask[idx]
-    conn = connected_to_tree(xyz[idx], params.component_gap, params.min_component_points, tm)
+    conn = connected_to_tree(
+        xyz[idx], params.component_gap, params.min_component_points, tm, params.fragment_distance
+    )
     keep[idx[~conn]] = False
     return keep, int(sor.sum()), int((~conn).sum())

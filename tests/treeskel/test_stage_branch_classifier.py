@@ -1,0 +1,51 @@
+"""Stage 6b: the paper's forest settings, and thick vs thin branches separated by the Table 1 features."""
+
+import numpy as np
+
+from treeskel.params import BranchClassifierParams
+from treeskel.stages import features
+from treeskel.stages.branch_classifier import classify, make_forest
+
+
+def test_paper_defaults():
+    f = make_forest()
+    assert (f.n_estimators, f.max_depth, f.min_samples_split) == (200, 30, 10)
+    f = make_forest(BranchClassifierParams(n_estimators=20, max_depth=10), seed=3)
+    assert (f.n_estimators, f.max_depth, f.random_state) == (20, 10, 3)
+
+
+def _branches(rng):
+    out, y = [], []
+    for k in range(6):
+        radius = 0.08 if k % 2 == 0 else 0.008
+        n = 15000 if radius > 0.05 else 2500
+        t, z = rng.uniform(0, 2 * np.pi, n), rng.uniform(0, 1.0, n)
+        out.append(np.c_[k * 0.6 + radius * np.cos(t), radius * np.sin(t), z])
+        y.append(np.full(n, int(radius > 0.05)))
+    return np.concatenate(out), np.concatenate(y)
+
+
+def test_thick_and_thin_branches():
+    xyz, y = _branches(np.random.default_rng(0))
+    X = features.compute(xyz)
+    model = make_forest(BranchClassifierParams(n_estimators=10)).fit(X, y)
+    xyz2, y2 = _branches(np.random.default_rng(1))
+    assert np.mean(classify(model, features.compute(xyz2)) == (y2 == 1)) > 0.99
+
+
+def test_voxel_rows_and_targets():
+    from treeskel.stages.branch_classifier import voxel_rows, voxel_targets
+
+    rng = np.random.default_rng(5)
+    xyz = rng.random((5000, 3)) * 0.2
+    X = rng.random((5000, 20)).astype(np.float32)
+    rows, inv = voxel_rows(xyz, X, 0.02)
+    assert rows.shape == (inv.max() + 1, 20)
+    v = inv[0]
+    assert np.allclose(rows[v], X[inv == v].mean(axis=0), atol=1e-5)
+    major = X[:, 0] > 0.3
+    t = voxel_targets(inv, major)
+    assert t[v] == int(major[inv == v].mean() >= 0.5)
+    # the paper's per-point mode is the identity
+    rows0, inv0 = voxel_rows(xyz, X, 0)
+    assert np.array_equal(rows0, X) and np.array_equal(inv0, np.arange(5000))
