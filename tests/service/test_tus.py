@@ -139,3 +139,13 @@ def test_method_override_for_clients_behind_restrictive_proxies(client):
     assert r.status_code == 204 and r.headers["Upload-Offset"] == "4"
     assert client.post(url, headers={**TUS, "X-HTTP-Method-Override": "DELETE"}).status_code == 204
     assert client.head(url, headers=TUS).status_code == 404
+
+
+def test_a_broken_cloud_is_rejected_at_the_last_byte_and_nothing_is_kept(stack, client):
+    data = ply_bytes(np.random.default_rng(4).normal(size=(1000, 3)), declared=5000)  # header claims more
+    clouds, staged = len(stack.stored_clouds()), set(stack.staging_files())
+    url = _create(client, len(data))
+    r = client.patch(url, content=data, headers={**TUS, "Upload-Offset": "0", "Content-Type": "application/offset+octet-stream"})
+    assert r.status_code == 422 and r.json()["type"].endswith("/invalid-cloud")
+    assert client.head(url, headers=TUS).status_code == 404
+    assert len(stack.stored_clouds()) == clouds and set(stack.staging_files()) <= staged
