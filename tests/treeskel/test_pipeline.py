@@ -57,14 +57,15 @@ def test_improvements_beat_the_paper_setting(small_tree):
 @pytest.mark.slow
 @pytest.mark.skipif(not modelstore.exists(), reason="no default models (run `treeskel train`)")
 def test_full_pipeline_with_default_models(small_tree):
-    stages = []
-    result = run(small_tree.cloud, progress=lambda s, f: stages.append((s, f)))
+    calls = []
+    result = run(small_tree.cloud, progress=lambda s, f: calls.append((s, f)))
     ev = evaluate(result.graph, small_tree.reference, labels=result.labels, truth_labels=small_tree.labels)
     assert ev.points.overall_accuracy >= 80
-    assert ev.ground_tree.overall_accuracy >= 97
-    fractions = [f for _, f in stages]
+    stages = {st.name: st for st in ev.stages}
+    assert stages["ground_tree"].overall_accuracy >= 97
+    fractions = [f for _, f in calls]
     assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
-    assert {"trunk", "branch_nodes", "graph", "leading_branches"} <= {s for s, _ in stages}
+    assert {"trunk", "branch_nodes", "graph", "leading_branches"} <= {s for s, _ in calls}
     assert result.report.models and all(m.version for m in result.report.models)
 
 

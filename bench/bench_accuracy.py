@@ -1,0 +1,137 @@
+"""Accuracy of the whole method on held-out synthetic trees, beside the paper and the issue's floors.
+
+Trees: seeds from 1000 on (training uses seeds below 1000), 100k-1M points, tilt 0-10 deg, hole rates
+0.1-0.5, with and without colour. Every tree is scored by :func:`treeskel.evaluate.evaluate` against its
+fork-only reference graph and its true labels, in up to four settings:
+
+- ``oracle``: stages 1-6 replaced by the truth (:mod:`treeskel.oracle`), default stages 7-10.
+- ``oracle-paper``: the same with the paper's behaviour of stages 7-10 (no crown-base detection, no
+  contraction or cluster splitting, min-distance Dijkstra weights, no hole bridging, no node refinement).
+- ``oracle-nobridge``: default stages 7-10 without hole bridging (the gain of bridging alone).
+- ``full``: ``treeskel.pipeline.run`` with the trained models (skipped without models).
+
+Usage::
+
+    .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-paper,oracle-nobridge,full]
+        [--models DIR] [--scale 1.0] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from treeskel import modelstore  # noqa: E402
+from treeskel.evaluate import evaluate  # noqa: E402
+from treeskel.oracle import oracle_preprocess  # noqa: E402
+from treeskel.params import PipelineParams  # noqa: E402
+from treeskel.pipeline import run, skeletonise  # noqa: E402
+from treeskel.synth import SynthParams, make_tree  # noqa: E402
+
+PAPER_BEHAVIOUR = {
+    "trunk": {"crown_ring_width": 0, "refine_nodes": False},
+    "nodes": {"split_disconnected": False, "contract_radius": 0, "chunk_points": 0},
+    "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
+              "min_spur_length": 0},
+}
+METRICS = ("nodes", "edges", "length_weighted", "point_OA", "rest", "ground_tree", "major_minor")
+PAPER = {"nodes": 81.03, "edges": 70.59, "length_weighted": 74.48, "point_OA": 95.19, "ground_tree": 97.35,
+         "major_minor": 97.28}
+FLOORS = {"nodes": ">= 90", "edges": ">= 85", "length_weighted": ">= 88", "point_OA": ">= 97", "rest": "<= 2",
+          "ground_tree": ">= 99", "major_minor": ">= 97.5"}
+
+# (seed, points, tilt deg, hole rate, colour): spread over the issue's ranges.
+TREES = [
+    (1000, 100_000, 0.0, 0.1, True),
+    (1001, 150_000, 2.0, 0.3, False),
+    (1002, 200_000, 4.0, 0.5, True),
+    (1003, 300_000, 6.0, 0.2, False),
+    (1004, 400_000, 8.0, 0.4, True),
+    (1005, 500_000, 10.0, 0.1, False),
+    (1006, 700_000, 3.0, 0.3, True),
+    (1007, 1_000_000, 7.0, 0.5, False),
+    (1008, 250_000, 5.0, 0.25, True),
+    (1009, 600_000, 9.0, 0.45, False),
+]
+
+
+def scores(result, tree) -> dict[str, float]:
+    ev = evaluate(result.graph, tree.reference, labels=result.labels, truth_labels=tree.labels)
+    g = ev.graph.overall
+    stage = {s.name: s.overall_accuracy for s in ev.stages}
+    return {
+        "nodes": g.nodes_true_pct, "edges": g.edges_true_pct, "length_weighted": g.edges_length_weighted_pct,
+        "point_OA": ev.points.overall_accuracy, "rest": ev.points.rest_pct,
+        "ground_tree": stage.get("ground_tree"), "major_minor": stage.get("major_minor"),
+    }
+
+
+def fmt(v) -> str:
+    return "   -  " if v is None else f"{v:6.2f}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trees", type=int, default=8, help="number of trees (8-10)")
+    ap.add_argument("--settings", default="oracle,oracle-paper,oracle-nobridge,full")
+    ap.add_argument("--models", help="model directory (default: the installed default models)")
+    ap.add_argument("--scale", type=float, default=1.0, help="multiply every tree's point count (quick runs)")
+    ap.add_argument("--json", help="write all scores here")
+    args = ap.parse_args(argv)
+    settings = args.settings.split(",")
+    models = None
+    if "full" in settings:
+        if args.models:
+            models = modelstore.load(args.models)
+        elif modelstore.exists():
+            models = modelstore.load_default()
+        else:
+            print("no models: skipping the full pipeline (run `treeskel train`)", file=sys.stderr)
+            settings.remove("full")
+    params = {"oracle": PipelineParams(), "oracle-paper": PipelineParams.model_validate(PAPER_BEHAVIOUR),
+              "oracle-nobridge": PipelineParams.model_validate({"graph": {"bridge_holes": False}}),
+              "full": PipelineParams()}
+    table: dict[str, list[dict]] = {s: [] for s in settings}
+    for seed, n, tilt, hole, colour in TREES[: args.trees]:
+        n = max(int(n * args.scale), 20_000)
+        tree = make_tree(SynthParams(seed=seed, n_points=n, tilt_deg=tilt, hole_rate=hole, colour=colour))
+        pre = oracle_preprocess(tree) if any(s.startswith("oracle") for s in settings) else None
+        for s in settings:
+            t = time.perf_counter()
+            if s == "full":
+                result = run(tree.cloud, params[s], models=models)
+            else:
+                result = skeletonise(tree.cloud, pre, params[s])
+            row = scores(result, tree) | {"seed": seed, "points": n, "tilt": tilt, "hole": hole, "colour": colour,
+                                          "seconds": time.perf_counter() - t}
+            table[s].append(row)
+            print(f"{s:16s} seed {seed} {n:>8d} pts tilt {tilt:4.1f} holes {hole:.2f} colour {colour!s:5s} | "
+                  + " ".join(f"{m} {fmt(row[m])}" for m in METRICS) + f" | {row['seconds']:.1f} s", flush=True)
+
+    print("\nMean over trees (percent)\n")
+    header = f"| {'metric':16s} | {'paper':>6s} | {'floor':>6s} | " + " | ".join(f"{s:>15s}" for s in settings) + " |"
+    print(header)
+    print("|" + "|".join("-" * len(c) for c in header.split("|")[1:-1]) + "|")
+    for m in METRICS:
+        cells = []
+        for s in settings:
+            vals = [r[m] for r in table[s] if r[m] is not None]
+            cells.append(f"{np.mean(vals):15.2f}" if vals else f"{'-':>15s}")
+        paper = f"{PAPER[m]:6.2f}" if m in PAPER else f"{'-':>6s}"
+        print(f"| {m:16s} | {paper} | {FLOORS[m]:>6s} | " + " | ".join(cells) + " |")
+    print("\n(ground_tree and major_minor score the classifiers: with oracle preprocessing they are ~100 by construction,"
+          " short of 100 only where the 5 mm subsample merges points of two classes.)")
+    if args.json:
+        Path(args.json).write_text(json.dumps(table, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
