@@ -17,8 +17,9 @@ from treeskel.errors import CloudReadError
 
 DEFAULT_MAX_POINTS = 50_000_000
 UNIT_SCALES = {"mm": 0.001, "cm": 0.01, "m": 1.0}
-# Rows converted per step: bounds the temporaries of a read to a few tens of MB whatever the file size.
-CHUNK_POINTS = 1_000_000
+# Rows converted per step: bounds the temporaries of a read to ~10-20 MB whatever the file size
+# (laspy holds a chunk's raw records, 20-67 bytes a point, twice).
+CHUNK_POINTS = 250_000
 
 
 @dataclass(frozen=True)

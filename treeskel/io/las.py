@@ -52,10 +52,6 @@ def read_las_header(path: str) -> HeaderInfo:
     return HeaderInfo(fmt, os.fspath(path), size, facts["point_count"], fields, (tuple(lo), tuple(hi)), facts)
 
 
-# Smaller than the shared chunk: laspy holds each chunk's raw records (30-67 bytes a point) twice.
-LAS_CHUNK_POINTS = 250_000
-
-
 def _scale_xyz(arr: np.ndarray, scales, offsets, out: np.ndarray) -> None:
     """out = X * scale + offset for the three axes in one pass.
 
@@ -95,7 +91,7 @@ def read_las(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
         scales, offsets = reader.header.scales, reader.header.offsets
         names = list(reader.header.point_format.extra_dimension_names)
         got = 0
-        for points in reader.chunk_iterator(LAS_CHUNK_POINTS):
+        for points in reader.chunk_iterator(CHUNK_POINTS):
             m = len(points)
             if got + m > n:
                 raise CloudReadError(f"{name}: more points than the header's {n:,}")
