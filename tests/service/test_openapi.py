@@ -36,7 +36,7 @@ def test_schemathesis_finds_no_server_error(stack, worker, token, tmp_path):
     import sys
 
     cmd = [sys.executable, "-m", "schemathesis.cli", "run", stack.base + "/openapi.json", "--checks", "not_a_server_error",
-           "--max-examples", "12", "--seed", "1", "--request-timeout", "30", "--phases", "examples,coverage,fuzzing",
+           "--max-examples", os.environ.get("TREESKEL_FUZZ_EXAMPLES", "12"), "--seed", "1", "--request-timeout", "30", "--phases", "examples,coverage,fuzzing",
            "-H", f"Authorization: Bearer {token}", "--suppress-health-check", "all"]
     env = {**os.environ, "SCHEMATHESIS_HOOKS": "tests.service.schemathesis_hooks", "PYTHONPATH": str(REPO)}
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
