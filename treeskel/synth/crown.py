@@ -183,14 +183,14 @@ class CrownDesigner:
                     plans.append(
                         {
                             "node": j,
-                            "ratio": rng.uniform(0.3, 0.45),
+                            "ratio": rng.uniform(0.3, 0.47),
                             "dir": best[1],
                             "length": length,
                             "kind": "lateral",
                             "order": order + 1,
                         }
                     )
-            pos += rng.uniform(0.3, 0.6) * self.size
+            pos += rng.uniform(0.22, 0.5) * self.size
         return plans
 
     def major(
@@ -299,7 +299,7 @@ class CrownDesigner:
             # planted defects keep their size to the tip (they must stay major to be scored)
             taper = 0.02
         kids = []
-        if kind == "lateral" and c["order"] < max_order and L > 0.9:
+        if kind == "lateral" and c["order"] < max_order and L > 0.7:
             kids = self.laterals_light(pts, s, c["order"])
         ax = self.major(
             parent, j, kind, c["order"], parent.leading, c["r"], pts, s, taper, kids,
