@@ -113,3 +113,33 @@ def test_a_stopped_worker_no_longer_counts_for_readiness(stack):
     assert stack.redis.exists(key)
     worker.stop()
     assert worker.proc.returncode == 0 and not stack.redis.exists(key)
+
+
+def test_hard_time_limit_fails_the_job(stack, client):
+    # Celery calls the task's on_failure in the pool parent after it killed a pool process at the
+    # hard limit; run that very code path (in a process with the stack's settings) on a running job.
+    import subprocess
+    import sys
+
+    from service.jobs import Jobs
+    from tests.service.stack import REPO
+
+    cloud = client.post("/v1/clouds", content=tree_ply(seed=11, shift=7.0), params={"filename": "t.ply"},
+                        headers={"Content-Type": "application/octet-stream"}).json()
+    jobs = Jobs(stack.redis, stack.settings)
+    outcome, job_id = jobs.create(_owner(stack, client), {**cloud, "storage_key": f"clouds/{cloud['id']}/cloud.ply"},
+                                  {"seed": 1}, limit=10)
+    assert outcome == "created"
+    assert jobs.transition(job_id, ("queued",), "running", attempt_token="t1")
+    code = ("from celery.exceptions import TimeLimitExceeded; from worker.tasks import run_job; "
+            f"run_job.on_failure(TimeLimitExceeded(55), 'task-id', ['{job_id}'], {{}}, None)")
+    subprocess.run([sys.executable, "-c", code], cwd=REPO, env=stack.env, check=True, timeout=60)
+    job = client.get(f"/v1/jobs/{job_id}").json()
+    assert job["state"] == "failed" and job["problem"]["type"].endswith("/time-limit")
+    assert "hard time limit" in job["problem"]["detail"]
+
+
+def _owner(stack, client) -> str:
+    from service import keys
+    token = client.headers["Authorization"].split()[1]
+    return keys.lookup(stack.redis, stack.settings, token).name
