@@ -247,7 +247,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
         min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, competing_min_reach_share=0.5, codominant_min_ratio=0.8, codominant_min_order=2,
-        inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2,
+        inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2,
         crotch_max_angle_deg=30.0, crotch_min_ratio=0.5, crotch_min_order=1,
         crowded_min_spacing=0.15, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3, crowded_min_order=2,
@@ -259,7 +259,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
         min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, competing_min_reach_share=0.5, codominant_min_ratio=0.75, codominant_min_order=1,
-        inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2,
+        inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2,
         crotch_max_angle_deg=35.0, crotch_min_ratio=0.5, crotch_min_order=1,
         crowded_min_spacing=0.2, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3, crowded_min_order=1,
@@ -316,6 +316,7 @@ class PruningParams(BaseModel):
     codominant_min_order: int | None = _pf(1, 20, "Co-dominant fork: applied from this order.")
     inward_min_radial_angle_deg: float | None = _pf(90, 180, "Inward: radial angle at least this, deg (180 points straight at the trunk; 135 tolerates branches along the crown surface).")
     inward_min_length: float | None = _pf(0, 10, "Inward: only branches at least this long, m (shorter major pieces are fork artefacts; fruit spurs are not in the skeleton).")
+    inward_max_parent_elevation_deg: float | None = _pf(-90, 90, "Inward: only off parents no steeper than this, deg (within 15 deg of vertical a parent is an upright leader, and its branches grow away from it whatever their heading).")
     inward_min_order: int | None = _pf(1, 20, "Inward: applied from this order (scaffolds start at the axis).")
     crossing_gap: float | None = _pf(0, 1, "Crossing: centre lines closer than the two radii plus this gap, m (touching within a season or two of growth and wind sway).")
     crossing_min_path: float | None = _pf(0, 20, "Crossing: only pairs at least this far apart along the tree, m (neighbours at a fork are not crossing).")
