@@ -234,3 +234,16 @@ def test_priority_helper_and_missing_geometry():
                   edges=[Edge(source=0, target=1, length=1)])
     with pytest.raises(TreeskelError):
         find_candidates(g)
+
+
+def test_inward_is_not_judged_off_an_upright_leader():
+    b = TreeBuilder()
+    t = b.trunk(height=1.6, radius=0.12)
+    leader = b.branch(t[-1], elevation=85, azimuth=0, length=2.5, r0=0.07, r1=0.03, leading=1)
+    b.branch(t[-3], elevation=30, azimuth=180, length=2.0, r0=0.05, r1=0.02, leading=2)
+    # from the leader, 20 cm off the trunk axis, a branch heading back over the trunk
+    b.branch(b.along(leader, 1.5), elevation=10, azimuth=180, length=0.7, r0=0.013, r1=0.01, leading=1)
+    report, fired = _fired(b.graph(), "inward")
+    assert "inward" not in fired
+    _, fired_low = _fired(b.graph(), "inward", inward_max_parent_elevation_deg=90)
+    assert "inward" in fired_low

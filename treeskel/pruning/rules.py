@@ -78,6 +78,7 @@ def inward(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
     hits: Hits = {}
     for sid, lat in lats.items():
         if (lat.seg.order >= p.inward_min_order and lat.radial_angle is not None
+                and lat.parent_elevation <= p.inward_max_parent_elevation_deg
                 and lat.radial_angle >= p.inward_min_radial_angle_deg and lat.axis_length >= p.inward_min_length):
             _add(hits, sid, RuleHit(
                 rule="inward", measured=lat.radial_angle, threshold=p.inward_min_radial_angle_deg, comparison=">=",
