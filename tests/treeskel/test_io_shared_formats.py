@@ -38,8 +38,9 @@ MUST_FAIL = {
     "las/pdal/las__no-points.las": "no points",
     "las/laz-perf/no-points-1.3.las": "no points",
     "las/laz-perf/no-points-1.3.laz": "no points",
-    "las/pdal/apps__simple-laszip-compressor-version-1.2r0.laz": "corrupt",  # lazrs panics: no chunk table
-    "las/pdal/laz__simple-laszip-compressor-version-1.2r0.laz": "corrupt",
+    # Point-wise (unchunked) LAZ: lazrs panics on it, the header check refuses it first.
+    "las/pdal/apps__simple-laszip-compressor-version-1.2r0.laz": "not supported",
+    "las/pdal/laz__simple-laszip-compressor-version-1.2r0.laz": "not supported",
     **{f"las/laszip/broken_{k}.laz": "compressed bytes" for k in ("coder", "compressor", "size", "type", "version")},
     "ply/pdal/no_vertex.ply": "no points",
     "ply/pdal/sized_dims.ply": "no 'z'",  # x and y only
@@ -250,3 +251,16 @@ def test_every_file_in_trees_loads_or_fails_cleanly(rel, shared_data):
         assert not rel.endswith((".ply", ".las", ".laz", ".xyz", ".asc")), err
         return
     assert len(cloud) == io.read_header(path).point_count
+
+
+def test_lazrs_panic_becomes_a_read_error(shared_data, monkeypatch):
+    # Without the header check, lazrs panics on point-wise LAZ; pyo3 raises that as PanicException, a
+    # BaseException (not an Exception). The reader must still turn it into one CloudReadError line.
+    from treeskel.io import las_header
+
+    monkeypatch.setattr(las_header, "check_laszip", lambda *args: {})
+    monkeypatch.setenv("RUST_BACKTRACE", "0")
+    path = shared_data / "formats" / "las" / "pdal" / "laz__simple-laszip-compressor-version-1.2r0.laz"
+    with pytest.raises(CloudReadError, match="corrupt or unreadable file") as info:
+        io.read(path)
+    assert not isinstance(info.value.__cause__, Exception)  # it really was a BaseException

@@ -157,6 +157,11 @@ def check_laszip(path: str, name: str, vlr: bytes, offset: int, size: int, count
     (n_items,) = struct.unpack_from("<H", vlr, 32)
     if compressor not in (1, 2, 3) or coder != 0:
         raise CloudReadError(f"{name}: unsupported LAZ compressor {compressor} / coder {coder}")
+    if compressor == 1:  # lazrs only decodes chunked LAZ; it panics on the old point-wise layout
+        raise CloudReadError(
+            f"{name}: LAZ without chunks (point-wise compressor of LASzip {vmaj}.{vmin}) is not supported; "
+            "re-compress it with a current LASzip"
+        )
     if len(vlr) < 34 + 6 * n_items or n_items == 0:
         raise CloudReadError(f"{name}: laszip VLR lists {n_items} items in {len(vlr)} bytes")
     items = [struct.unpack_from("<HHH", vlr, 34 + 6 * i) for i in range(n_items)]
@@ -165,7 +170,7 @@ def check_laszip(path: str, name: str, vlr: bytes, offset: int, size: int, count
             f"{name}: laszip items ({sum(s for _, s, _ in items)} bytes) do not match the record length {rec_len}"
         )
     facts = {"compressor": compressor, "version": f"{vmaj}.{vmin}", "chunk_size": chunk_size}
-    if compressor == 1 or count == 0:
+    if count == 0:
         return facts
     if chunk_size == 0:
         raise CloudReadError(f"{name}: laszip chunk size 0")
