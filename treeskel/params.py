@@ -146,7 +146,7 @@ class NodeParams(BaseModel):
     n_init: int = Field(1, ge=1, le=50, description="k-means restarts (fixed so runs are deterministic and bounded).")
     max_iter: int = Field(100, ge=1, le=1000, description="k-means iterations per run.")
     chunk_points: int = Field(
-        20000, ge=0,
+        5000, ge=0,
         description="Split the points into spatial blocks of at most this many and run k-means per block, with the "
         "same clusters per voxel, so the cost grows linearly (0: one k-means over all points, the paper's behaviour; "
         "bench/bench_accuracy.py shows both score alike).",
