@@ -24,6 +24,7 @@ import numpy as np
 from scipy.sparse import diags
 from scipy.spatial import cKDTree
 from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
 
 from treeskel.params import NodeParams
 from treeskel.stages.trunk import voxel_components
@@ -76,7 +77,10 @@ def _kmeans(xyz: np.ndarray, k: int, params: NodeParams, seed: int) -> np.ndarra
         random_state=seed,
     )
     # Centred coordinates: k-means in float64 at UTM offsets would lose precision in the distances.
-    return km.fit_predict(xyz - xyz.mean(axis=0)).astype(np.int64)
+    # One thread: the blocks are small, and OpenMP threads that spin-wait on a busy 2-core machine made
+    # each call 10-20x slower than running it alone.
+    with threadpool_limits(limits=1):
+        return km.fit_predict(xyz - xyz.mean(axis=0)).astype(np.int64)
 
 
 def _blocks(index: np.ndarray, xyz: np.ndarray, limit: int) -> list[np.ndarray]:
