@@ -26,7 +26,8 @@ class SourceInfo:
     path : str or None
         The file it was read from.
     units : str
-        The unit the file was written in (``"mm"``, ``"cm"`` or ``"m"``); ``xyz`` is always metres.
+        The unit the file was written in (``"mm"``, ``"cm"`` or ``"m"``); the reader has already
+        scaled ``Cloud.xyz`` to metres.
     header : dict
         Format facts worth showing a user: PLY encoding, LAS version and point format, scales,
         offsets, CRS presence, the original field names.
