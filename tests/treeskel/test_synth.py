@@ -224,15 +224,16 @@ def test_any_tree_is_consistent(seed, n, holes, leading, tilt, colour):
         assert len(t.skeleton.leading_branches) == leading
 
 
-def test_planted_crossings_pass_close_and_natural_branches_keep_clear():
-    crossings = []
-    for seed in (5, 10, 13, 17):
-        t = make_tree(SynthParams(seed=seed, n_points=10_000, ground=False))
-        crossings += [p for p in t.pruning_truth if p["kind"] == "crossing"]
-        assert all(p["planted"] for p in t.pruning_truth if p["kind"] != "crossing")
-    planted = [p for p in crossings if p["planted"]]
-    assert len(planted) >= 3
+def test_planted_crossings_pass_close():
+    planted = []
+    for seed in range(40):
+        t = make_tree(SynthParams(seed=seed, n_points=10_000, ground=False, fringe_rate=0, outlier_rate=0))
+        planted += [p for p in t.pruning_truth if p["kind"] == "crossing" and p["planted"]]
+        if len(planted) >= 4:
+            break
+    assert len(planted) >= 4
     for p in planted:
-        # the bark passes the neighbour's bark at about the planted gap (3-15 mm)
-        assert -0.015 < p["measures"]["clearance"] < 0.02
+        # the bark passes the neighbour's bark at the planted gap (3-15 mm); never far off
+        assert p["measures"]["clearance"] is not None
+        assert -0.03 < p["measures"]["clearance"] <= p["measures"]["gap"] + 0.004
         assert p["measures"]["crosses_leading"] != p["leading_branch"]

@@ -330,7 +330,8 @@ def design(
     cd = CrownDesigner(rng, pipe_exponent, size)
     a = pipe_exponent
     # --- trunk ----------------------------------------------------------------------------
-    zone = rng.uniform(0.2, 0.45)
+    # scaffolds leave the trunk 12-25 cm apart along it (the crown base)
+    zone = (n_leading - 2) * rng.uniform(0.12, 0.25)
     n_j = n_leading - 1
     heights = clear_stem + zone * np.linspace(0, 1, n_j) ** rng.uniform(0.8, 1.2)
     lean = np.radians(rng.uniform(0, 5))

@@ -178,19 +178,25 @@ def aim_crossing(axes: list[Axis], ax: Axis) -> None:
     while k < len(sub):
         sub.extend(axes[sub[k]].children)
         k += 1
-    for _ in range(4):
+    # the other scaffold every 5 mm
+    seg = np.diff(B.pts, axis=0)
+    k = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / 0.005).astype(int))
+    j = np.repeat(np.arange(len(seg)), k)
+    f = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)) / k[j]
+    BP = B.pts[j] + f[:, None] * seg[j]
+    BR = B.r_out[j] + f * (B.r_in[j + 1] - B.r_out[j])
+    for _ in range(12):
         d = _unit(ax.pts[-1] - P)
         L = np.linalg.norm(ax.pts[-1] - P)
-        rel = B.pts - P
-        t = np.clip(rel @ d, 0, L)
+        t = np.clip((BP - P) @ d, 0, L)
         foot = P + t[:, None] * d
-        dist = np.linalg.norm(B.pts - foot, axis=1)
-        q = int(np.argmin(dist - B.r_in))
-        Q, rq, tq = B.pts[q], B.r_in[q], t[q]
+        dist = np.linalg.norm(BP - foot, axis=1)
+        q = int(np.argmin(dist - BR))
+        Q, rq, tq = BP[q], BR[q], t[q]
         sq = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(ax.pts, axis=0), axis=1))])
         rc = float(np.interp(tq, sq, ax.r_in))
         off = foot[q] - Q
-        n = _unit(off) if np.linalg.norm(off) > 1e-6 else _unit(np.cross(d, B.pts[min(q + 1, len(B.pts) - 1)] - Q))
+        n = _unit(off) if np.linalg.norm(off) > 1e-6 else _unit(np.cross(d, BP[min(q + 1, len(BP) - 1)] - Q))
         target = Q + n * (rq + rc + gap)
         d_new = _unit(target - P)
         R = _rotation(d, d_new)
