@@ -49,29 +49,33 @@ def _coverage(uv: np.ndarray, centre: np.ndarray, bins: int = 24) -> float:
     return float(len(occupied) * 360.0 / bins)
 
 
-def _refine(uv: np.ndarray, centre: np.ndarray, radius: float, huber: float, iterations: int = 15):
-    """Gauss-Newton on geometric distances with Huber weights (IRLS)."""
-    c = centre.astype(float).copy()
+def _refine(uv: np.ndarray, centre: np.ndarray, radius: float, huber: float, iterations: int = 10):
+    """Gauss-Newton on geometric distances with Huber weights (IRLS); the 3x3 normal equations by hand."""
+    cx, cy = float(centre[0]), float(centre[1])
     r = float(radius)
+    u, v = uv[:, 0], uv[:, 1]
     for _ in range(iterations):
-        diff = uv - c
-        dist = np.hypot(diff[:, 0], diff[:, 1])
-        dist = np.where(dist < 1e-12, 1e-12, dist)
+        dx, dy = u - cx, v - cy
+        dist = np.sqrt(dx * dx + dy * dy)
+        dist[dist < 1e-12] = 1e-12
         res = dist - r
         a = np.abs(res)
         w = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-15))
-        # Jacobian of res w.r.t. (cx, cy, r)
-        jac = np.column_stack([-diff[:, 0] / dist, -diff[:, 1] / dist, -np.ones(len(uv))])
-        jw = jac * w[:, None]
+        jx, jy = -dx / dist, -dy / dist  # d res / d (cx, cy); d res / d r = -1
+        wjx, wjy = w * jx, w * jy
+        m = np.array([[wjx @ jx, wjx @ jy, -wjx.sum()],
+                      [0.0, wjy @ jy, -wjy.sum()],
+                      [0.0, 0.0, w.sum()]])
+        m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
+        g = -np.array([wjx @ res, wjy @ res, -(w @ res)])
         try:
-            step = np.linalg.solve(jw.T @ jac + 1e-12 * np.eye(3), -(jw.T @ res))
+            step = np.linalg.solve(m + 1e-12 * np.eye(3), g)
         except np.linalg.LinAlgError:
             break
-        c += step[:2]
-        r += step[2]
-        if np.abs(step).max() < 1e-7:
+        cx, cy, r = cx + step[0], cy + step[1], r + step[2]
+        if abs(step).max() < 1e-7:
             break
-    return c, abs(r)
+    return np.array([cx, cy]), abs(r)
 
 
 def fit_circle(
@@ -80,7 +84,7 @@ def fit_circle(
     tolerance: float = 0.003,
     relative_tolerance: float = 0.1,
     max_radius: float = 1.0,
-    iterations: int = 96,
+    iterations: int = 64,
     seed: int = 0,
     max_points: int = 600,
 ) -> CircleFit | None:

@@ -140,11 +140,13 @@ def export(
          "extensions": {"KHR_materials_unlit": {}}},
         {"name": "skeleton", "pbrMetallicRoughness": {"baseColorFactor": [0.05, 0.05, 0.05, 1], "metallicFactor": 0.0},
          "extensions": {"KHR_materials_unlit": {}}},
-        {"name": "cut_selected", "pbrMetallicRoughness": {"baseColorFactor": [0.9, 0.05, 0.05, 1], "metallicFactor": 0.0},
-         "emissiveFactor": [0.6, 0.0, 0.0]},
-        {"name": "cut_deferred", "pbrMetallicRoughness": {"baseColorFactor": [1.0, 0.55, 0.0, 1], "metallicFactor": 0.0},
-         "emissiveFactor": [0.5, 0.25, 0.0]},
     ]
+    cut_materials = {
+        True: {"name": "cut_selected", "emissiveFactor": [0.6, 0.0, 0.0],
+               "pbrMetallicRoughness": {"baseColorFactor": [0.9, 0.05, 0.05, 1], "metallicFactor": 0.0}},
+        False: {"name": "cut_deferred", "emissiveFactor": [0.5, 0.25, 0.0],
+                "pbrMetallicRoughness": {"baseColorFactor": [1.0, 0.55, 0.0, 1], "metallicFactor": 0.0}},
+    }
     if xyz is not None:
         xyz = np.asarray(xyz, dtype=float)
         if xyz.ndim != 2 or xyz.shape[1] != 3:
@@ -177,10 +179,12 @@ def export(
         tri, nrm = _octahedron(marker_size)
         prims = []
         centres = scene(cut_xyz)
-        for sel, material in ((True, 2), (False, 3)):
+        for sel in (True, False):
             m = cut_sel == sel
             if not m.any():
                 continue
+            materials.append(cut_materials[sel])
+            material = len(materials) - 1
             verts = (centres[m][:, None, :] + tri[None]).reshape(-1, 3)
             prims.append({"attributes": {"POSITION": w.add(verts, "VEC3", ARRAY_BUFFER, minmax=True),
                                          "NORMAL": w.add(np.tile(nrm, (int(m.sum()), 1)), "VEC3", ARRAY_BUFFER)},
