@@ -56,3 +56,15 @@ def test_synth_bad_parameters_fail_with_one_line(tmp_path, capsys, args):
 def test_synth_refuses_unknown_output_format(tmp_path, capsys):
     assert main(["synth", "--points", "10000", "-o", str(tmp_path / "x.xyz")]) == 2
     assert "ply" in capsys.readouterr().err
+
+
+def test_bundled_example_is_what_its_readme_command_makes():
+    from pathlib import Path
+
+    ex = Path(__file__).resolve().parents[2] / "examples"
+    tree = make_tree(SynthParams(seed=2026, n_points=150_000))
+    truth = load_truth(ex / "orchard-tree.truth")
+    assert np.array_equal(truth.labels, tree.labels), "regenerate examples/ with the command in examples/README.md"
+    assert truth.reference == tree.reference
+    cloud = read(ex / "orchard-tree.laz")
+    assert np.abs(cloud.xyz - tree.cloud.xyz).max() < 1e-4
