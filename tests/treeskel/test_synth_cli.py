@@ -30,7 +30,10 @@ def test_synth_writes_cloud_and_truth(tmp_path, ext):
 
 def test_synth_no_colour(tmp_path):
     out = tmp_path / "t.ply"
-    assert main(["synth", "--points", "10000", "--no-colour", "--no-ground", "-o", str(out)]) == 0
+    assert (
+        main(["synth", "--points", "10000", "--no-colour", "--no-ground", "--crown", "central-leader", "-o", str(out)])
+        == 0
+    )
     c = read(out)
     assert c.rgb is None and len(c) == 10_000
 

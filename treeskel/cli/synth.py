@@ -67,6 +67,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--clear-stem", type=float, help="clear stem height in m, 1.4-2.0 (default: drawn)")
     p.add_argument("--fringe", type=float, help="share of sky-fringe points, 0-0.2 (default: 0.03)")
     p.add_argument("--outliers", type=float, help="share of far outliers, 0-0.05 (default: 0.002)")
+    p.add_argument(
+        "--crown",
+        choices=["drawn", "open-centre", "central-leader"],
+        default="drawn",
+        help="crown form: scaffolds only, or scaffolds around a near-vertical leader (default: drawn, a third leaders)",
+    )
     p.add_argument("--no-colour", action="store_true", help="write no RGB")
     p.add_argument("--no-ground", action="store_true", help="no meadow ground")
     p.add_argument("--no-defects", action="store_true", help="plant no pruning defects")
@@ -91,6 +97,7 @@ def params_from_args(args: argparse.Namespace):
         "clear_stem": args.clear_stem,
         "fringe_rate": args.fringe,
         "outlier_rate": args.outliers,
+        "central_leader": {"drawn": None, "open-centre": False, "central-leader": True}[args.crown],
         "colour": not args.no_colour,
         "ground": not args.no_ground,
         "defects": not args.no_defects,
