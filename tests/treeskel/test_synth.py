@@ -93,6 +93,9 @@ def check_tree(tree, n_points):
         deg[e.target] += 1
     assert {nd.id for nd in ref.nodes} == {i for i in nodes if i == sk.root or deg[i] != 2}
     assert len(ref.edges) == len(ref.nodes) - 1
+    ref_nodes = ref.node_index()
+    for lb in ref.leading_branches:
+        assert ref_nodes[lb.base_node].leading_branch == lb.id
     assert sum(nd.n_points for nd in ref.nodes) == sum(nd.n_points for nd in sk.nodes)
     return xyz
 

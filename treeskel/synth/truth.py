@@ -143,6 +143,14 @@ def reference_graph(skeleton: TreeGraph) -> TreeGraph:
             while c not in keep:
                 c = children[c][0]
             pts[c] += nodes[i].n_points
+
+    def first_kept(i: int) -> int:
+        # a leading branch's base node (where it leaves the trunk's bark) may be collapsed: its
+        # first fork or tip stands for it in the reference
+        while i not in keep:
+            i = children[i][0]
+        return i
+
     ref_nodes = [nodes[i].model_copy(update={"n_points": pts[i]}) for i in sorted(keep)]
     edges = [
         Edge(source=p, target=i, length=float(np.linalg.norm(np.subtract(nodes[i].xyz, nodes[p].xyz))))
@@ -153,7 +161,9 @@ def reference_graph(skeleton: TreeGraph) -> TreeGraph:
         root=skeleton.root,
         nodes=ref_nodes,
         edges=edges,
-        leading_branches=skeleton.leading_branches,
+        leading_branches=[
+            lb.model_copy(update={"base_node": first_kept(lb.base_node)}) for lb in skeleton.leading_branches
+        ],
     )
 
 
