@@ -204,7 +204,7 @@ def _closest_on_first(p, u, q, v):
     return float((b * (w @ v) - (w @ u)) / (1 - b * b))
 
 
-def _place_forks(xyz, parent, in_tree, is_trunk, points, reach: float = 0.15):
+def _place_forks(xyz, parent, in_tree, is_trunk, points, reach: float = 0.2):
     """Each branch fork moved to where its side branches' axes meet the parent's axis.
 
     A fork node is the centre of whichever cluster holds the fork, up to half a cluster (several
