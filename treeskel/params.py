@@ -44,6 +44,7 @@ class GroundFilterParams(BaseModel):
     n_estimators: int = Field(50, ge=1, le=1000, description="Random-forest trees (used by `treeskel train`; the paper names none).")
     max_depth: int | None = Field(16, ge=1, le=100, description="Maximum tree depth (used by `treeskel train`).")
     max_height: float = Field(0.6, gt=0, le=10, description="Points higher than this above the ground plane are tree without asking the forest, m.")
+    predict_voxel: float = Field(0.01, ge=0, le=0.2, description="Classify voxels of this edge (mean features) instead of points, m; 0: every point.")
 
 
 class ColourNoiseParams(BaseModel):
@@ -59,6 +60,10 @@ class OutlierParams(BaseModel):
     sor_std_ratio: float = Field(3.0, gt=0, le=20, description="SOR: points beyond mean + ratio * std are removed.")
     component_gap: float = Field(0.03, gt=0, le=1, description="Points closer than this are connected, m.")
     min_component_points: int = Field(200, ge=1, description="Components smaller than this, not touching the trunk, are removed.")
+    adaptive_gap_factor: float = Field(
+        2.5, ge=0, le=20,
+        description="The linking gap is at least this times the median 16-neighbour distance (sparse clouds); 0: always component_gap.",
+    )
     fragment_distance: float = Field(
         0.2, ge=0, le=1,
         description="Small components this close to the kept tree stay (twig pieces beyond a hole), m; 0: all small ones go (paper).",
@@ -92,7 +97,7 @@ class CylinderParams(BaseModel):
     ransac_tolerance: float = Field(0.01, gt=0, le=0.5, description="Circle RANSAC inlier distance and robust-loss scale, m.")
     inlier_distance: float = Field(0.02, gt=0, le=0.5, description="Band points this close to the surface count as cylinder inliers, m.")
     min_radius: float = Field(0.02, gt=0, le=1, description="Smallest trunk radius accepted, m.")
-    max_radius: float = Field(1.0, gt=0, le=5, description="Largest trunk radius accepted, m.")
+    max_radius: float = Field(0.5, gt=0, le=5, description="Largest trunk radius accepted, m (an old meadow tree's stem is up to about 1 m thick).")
     min_slices: int = Field(3, ge=1, le=100, description="Slices whose circles must agree on one axis.")
     min_points: int = Field(50, ge=3, description="Fewest band points to try a fit.")
     max_tilt_deg: float = Field(45.0, gt=0, le=90, description="A trunk tilted more than this from vertical is rejected.")

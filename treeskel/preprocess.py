@@ -176,11 +176,16 @@ def run(
 
     tree = np.flatnonzero(labels == L.UNASSIGNED)
     first_cyl = fit_trunk(xyz[tree], params.cylinder, seed=params.seed)
-    keep, n_sor, n_comp = outliers.remove_outliers(
+    out = outliers.remove_outliers(
         xyz[tree], params.outliers, trunk_points(xyz[tree], first_cyl, params.trunk.inlier_distance)
     )
-    labels[tree[~keep]] = L.NOISE
-    counts["statistical_outliers"], counts["disconnected"] = n_sor, n_comp
+    labels[tree[~out.keep]] = L.NOISE
+    counts["statistical_outliers"], counts["disconnected"] = out.n_statistical, out.n_disconnected
+    if out.gap > params.outliers.component_gap:
+        warnings.append(
+            f"sparse cloud: components linked at {100 * out.gap:.1f} cm instead of "
+            f"{100 * params.outliers.component_gap:.1f} cm"
+        )
     finished("outliers")
 
     tree = np.flatnonzero(labels == L.UNASSIGNED)

@@ -82,8 +82,10 @@ def training_rows(
     rows: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if plane.found and (lab == L.GROUND).any():
         cand, X = ground_filter.band_features(xyz, params.ground_filter)
-        pick = _cap(rng, len(cand), rows_per_tree)
-        rows["ground"] = (X[pick], (lab[cand[pick]] == L.GROUND).astype(np.int8))
+        Xv, inverse = branch_classifier.voxel_rows(xyz[cand], X, params.ground_filter.predict_voxel)
+        yv = branch_classifier.voxel_targets(inverse, lab[cand] == L.GROUND)
+        pick = _cap(rng, len(yv), rows_per_tree)
+        rows["ground"] = (Xv[pick], yv[pick])
     not_ground = np.flatnonzero(lab != L.GROUND)
     if cloud.rgb is not None and (lab[not_ground] == L.NOISE).any():
         X = colour_noise.features(xyz[not_ground], cloud.rgb[sub.index][not_ground])

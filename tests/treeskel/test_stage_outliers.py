@@ -52,6 +52,18 @@ def test_remove_outliers_counts():
     rng = np.random.default_rng(3)
     tree = _stem_and_branch(rng)
     xyz = np.r_[tree, rng.uniform([-2, -2, 0], [2, 2, 3], (30, 3))]
-    keep, n_sor, n_comp = remove_outliers(xyz, OutlierParams())
-    assert keep.sum() + n_sor + n_comp == len(xyz)
-    assert keep[: len(tree)].mean() > 0.99 and not keep[len(tree):].any()
+    r = remove_outliers(xyz, OutlierParams())
+    assert r.keep.sum() + r.n_statistical + r.n_disconnected == len(xyz)
+    assert r.keep[: len(tree)].mean() > 0.99 and not r.keep[len(tree):].any()
+    assert r.gap == OutlierParams().component_gap
+
+
+def test_sparse_cloud_gets_a_wider_gap():
+    rng = np.random.default_rng(4)
+    # a stem sampled at ~4 cm: a 3 cm gap would cut it into specks
+    t = rng.uniform(0, 2 * np.pi, 600)
+    stem = np.c_[0.15 * np.cos(t), 0.15 * np.sin(t), rng.uniform(0, 3, 600)]
+    r = remove_outliers(stem, OutlierParams())
+    assert r.gap > 0.05
+    assert r.keep.mean() > 0.95
+    assert remove_outliers(stem, OutlierParams(adaptive_gap_factor=0)).keep.mean() < 0.5

@@ -281,3 +281,82 @@ def voxel_centroids(xyz: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarra
     for d in range(3):
         centroids[:, d] = np.bincount(inverse, weights=xyz[:, d]) / counts
     return centroids, counts, inverse
+
+
+@nb.njit(parallel=True, cache=True)
+def _knn_mean_kernel(pts, cstart, cend, tkeys, tvals, bits, origin, cell, dims, k):
+    n = pts.shape[0]
+    out = np.empty(n)
+    exact = np.zeros(n, dtype=np.bool_)
+    for i in nb.prange(n):
+        best = np.full(k, np.inf)
+        qx = pts[i, 0]
+        qy = pts[i, 1]
+        qz = pts[i, 2]
+        ci = int(math.floor((qx - origin[0]) / cell))
+        cj = int(math.floor((qy - origin[1]) / cell))
+        ck = int(math.floor((qz - origin[2]) / cell))
+        for a in range(ci - 1, ci + 2):
+            for b in range(cj - 1, cj + 2):
+                for c in range(ck - 1, ck + 2):
+                    if a < 0 or b < 0 or c < 0 or a >= dims[0] or b >= dims[1] or c >= dims[2]:
+                        continue
+                    cid = _lookup(tkeys, tvals, (a * dims[1] + b) * dims[2] + c, bits)
+                    if cid < 0:
+                        continue
+                    for p in range(cstart[cid], cend[cid]):
+                        if p == i:
+                            continue
+                        dx = pts[p, 0] - qx
+                        dy = pts[p, 1] - qy
+                        dz = pts[p, 2] - qz
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 < best[k - 1]:
+                            j = k - 1
+                            while j > 0 and best[j - 1] > d2:
+                                best[j] = best[j - 1]
+                                j -= 1
+                            best[j] = d2
+        # Anything outside the 27 cubes is at least one cube edge away.
+        exact[i] = best[k - 1] <= cell * cell
+        s = 0.0
+        for j in range(k):
+            s += math.sqrt(best[j])
+        out[i] = s / k
+    return out, exact
+
+
+def knn_mean_distance(xyz: np.ndarray, k: int, cell: float = 0.02) -> np.ndarray:
+    """Mean distance of every point to its ``k`` nearest other points (exact).
+
+    Compiled search over the 27 cubes of edge ``cell`` around each point; the few points whose k-th
+    neighbour may lie farther (sparse or isolated points) are answered by a k-d tree.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy.spatial import cKDTree
+    >>> pts = np.random.default_rng(0).random((3000, 3)) * 0.3
+    >>> d, _ = cKDTree(pts).query(pts, 9)
+    >>> bool(np.allclose(knn_mean_distance(pts, 8), d[:, 1:].mean(axis=1)))
+    True
+    """
+    from scipy.spatial import cKDTree
+
+    xyz = np.ascontiguousarray(xyz, dtype=np.float64)
+    if len(xyz) <= k:
+        return np.full(len(xyz), np.inf)
+    grid = VoxelHash(xyz, cell)
+    mean_sorted, exact_sorted = _knn_mean_kernel(
+        grid.sorted_xyz, grid.cell_start, grid.cell_end, grid.tkeys, grid.tvals, grid.bits, grid.origin,
+        grid.cell, grid.dims, k,
+    )
+    mean = np.empty(len(xyz))
+    mean[grid.order] = mean_sorted
+    exact = np.empty(len(xyz), dtype=bool)
+    exact[grid.order] = exact_sorted
+    rest = np.flatnonzero(~exact)
+    if len(rest):
+        d, _ = cKDTree(xyz).query(xyz[rest], k + 1, workers=-1)
+        mean[rest] = d[:, 1:].mean(axis=1)
+    return mean

@@ -61,7 +61,12 @@ def apply_transform(transform: np.ndarray, xyz: np.ndarray) -> np.ndarray:
     >>> apply_transform(t, np.array([[0.0, 0.0, 1.0]])).tolist()
     [[0.0, 0.0, 0.0]]
     """
-    return xyz @ transform[:3, :3].T + transform[:3, 3]
+    xyz = np.asarray(xyz, dtype=np.float64)
+    out = np.empty_like(xyz)
+    # Column by column: a (n, 3) @ (3, 3) BLAS call is slow here, and contends with compiled threads.
+    for r in range(3):
+        out[:, r] = xyz[:, 0] * transform[r, 0] + xyz[:, 1] * transform[r, 1] + xyz[:, 2] * transform[r, 2] + transform[r, 3]
+    return out
 
 
 def rotation_to_z(normal: np.ndarray) -> np.ndarray:

@@ -5,7 +5,8 @@ lowest point of its 0.25 m and 1 m x/y column (the plane is one plane; a meadow 
 verticality (paper), surface variation and linearity of its 8 cm and 15 cm neighbourhoods (grass is
 rough, bark is smooth, the stem base is vertical). Points higher than ``GroundFilterParams
 .max_height`` above the plane are tree without asking the forest, which keeps the forest to the
-band where the question is open.
+band where the question is open. By default the forest classifies 1 cm voxels (mean feature rows;
+``predict_voxel``), which is about three times fewer rows than points; 0 classifies every point.
 
 Examples
 --------
@@ -21,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from treeskel.params import GroundFilterParams
+from treeskel.stages.branch_classifier import voxel_rows
 from treeskel.stages.features import moments_at
 
 FEATURE_NAMES = (
@@ -72,9 +74,15 @@ def band_features(xyz: np.ndarray, params: GroundFilterParams | None = None) -> 
 
 
 def classify(model, xyz: np.ndarray, params: GroundFilterParams | None = None) -> np.ndarray:
-    """Boolean mask, True for ground, of levelled points; ``model``'s class 1 is ground."""
+    """Boolean mask, True for ground, of levelled points; ``model``'s class 1 is ground.
+
+    With ``params.predict_voxel > 0`` the forest classifies voxels (mean feature rows, as in
+    training) and every point takes its voxel's class.
+    """
+    params = params or GroundFilterParams()
     is_ground = np.zeros(len(xyz), dtype=bool)
     cand, X = band_features(xyz, params)
     if len(cand):
-        is_ground[cand] = model.predict(X) == 1
+        rows, inverse = voxel_rows(xyz[cand], X, params.predict_voxel)
+        is_ground[cand] = (model.predict(rows) == 1)[inverse]
     return is_ground

@@ -24,16 +24,23 @@ Examples
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba as nb
 import numpy as np
 from scipy.spatial import cKDTree
 
 from treeskel.params import OutlierParams
-from treeskel.stages.grid import VoxelHash, _lookup
+from treeskel.stages.grid import VoxelHash, _lookup, knn_mean_distance
 
 
-def statistical_outliers(xyz: np.ndarray, neighbours: int = 16, std_ratio: float = 3.0) -> np.ndarray:
+def statistical_outliers(
+    xyz: np.ndarray, neighbours: int = 16, std_ratio: float = 3.0, mean_distance: np.ndarray | None = None
+) -> np.ndarray:
     """Boolean mask, True for statistical outliers.
+
+    ``mean_distance`` (each point's mean distance to its ``neighbours`` nearest) is computed when
+    not given.
 
     Examples
     --------
@@ -45,8 +52,7 @@ def statistical_outliers(xyz: np.ndarray, neighbours: int = 16, std_ratio: float
     n = len(xyz)
     if n <= neighbours:
         return np.zeros(n, dtype=bool)
-    dist, _ = cKDTree(xyz).query(xyz, neighbours + 1, workers=-1)
-    mean = dist[:, 1:].mean(axis=1)
+    mean = knn_mean_distance(xyz, neighbours) if mean_distance is None else mean_distance
     return mean > mean.mean() + std_ratio * mean.std()
 
 
@@ -139,17 +145,44 @@ def connected_to_tree(
     return keep
 
 
+@dataclass(frozen=True)
+class OutlierResult:
+    """Result of :func:`remove_outliers`.
+
+    Attributes
+    ----------
+    keep : ndarray of shape (n,), bool
+    n_statistical, n_disconnected : int
+        Points removed by SOR and as disconnected components.
+    gap : float
+        The linking gap used (larger than ``component_gap`` on sparse clouds).
+    """
+
+    keep: np.ndarray
+    n_statistical: int
+    n_disconnected: int
+    gap: float
+
+
 def remove_outliers(
     xyz: np.ndarray, params: OutlierParams | None = None, trunk_mask: np.ndarray | None = None
-) -> tuple[np.ndarray, int, int]:
-    """SOR, then disconnected components. Returns (keep mask, n removed by SOR, n removed as components)."""
+) -> OutlierResult:
+    """SOR, then disconnected components.
+
+    On clouds sparser than the 5 mm subsample (TLS or mobile lidar at centimetre spacing) a 3 cm gap
+    would cut the tree into dust: the gap is raised to ``adaptive_gap_factor`` times the median
+    neighbour distance of the SOR step, and the fragment distance with it.
+    """
     params = params or OutlierParams()
-    sor = statistical_outliers(xyz, params.sor_neighbours, params.sor_std_ratio)
+    if len(xyz) <= params.sor_neighbours:
+        return OutlierResult(np.ones(len(xyz), dtype=bool), 0, 0, params.component_gap)
+    mean = knn_mean_distance(xyz, params.sor_neighbours)
+    sor = statistical_outliers(xyz, params.sor_neighbours, params.sor_std_ratio, mean)
     keep = ~sor
+    gap = max(params.component_gap, params.adaptive_gap_factor * float(np.median(mean)))
     idx = np.flatnonzero(keep)
     tm = None if trunk_mask is None else trunk_mask[idx]
-    conn = connected_to_tree(
-        xyz[idx], params.component_gap, params.min_component_points, tm, params.fragment_distance
-    )
+    fragment = params.fragment_distance * gap / params.component_gap
+    conn = connected_to_tree(xyz[idx], gap, params.min_component_points, tm, fragment)
     keep[idx[~conn]] = False
-    return keep, int(sor.sum()), int((~conn).sum())
+    return OutlierResult(keep, int(sor.sum()), int((~conn).sum()), gap)
