@@ -71,16 +71,21 @@ class DensityField:
     """Keep probability of a bark point: photogrammetric density varies smoothly over the tree and
     falls with height (the cameras circle the tree at 1.5-1.9 m)."""
 
-    def __init__(self, rng: np.random.Generator, strength: float):
+    def __init__(self, rng: np.random.Generator, strength: float, grass: bool):
         self.strength = strength
+        self.grass = grass
         self.field = fourier_field(rng, 3, 6, (0.5, 2.5))
 
     def __call__(self, xyz: np.ndarray) -> np.ndarray:
-        if self.strength <= 0:
-            return np.ones(len(xyz), np.float32)
-        f01 = np.clip(0.5 + 0.35 * self.field(xyz), 0, 1)
-        high = np.clip((xyz[:, 2] - 2.5) / 4.0, 0, 1).astype(np.float32)
-        return (1 - 0.6 * self.strength * f01) * (1 - 0.6 * self.strength * high)
+        keep = np.ones(len(xyz), np.float32)
+        if self.strength > 0:
+            f01 = np.clip(0.5 + 0.35 * self.field(xyz), 0, 1)
+            high = np.clip((xyz[:, 2] - 2.5) / 4.0, 0, 1).astype(np.float32)
+            keep *= (1 - 0.6 * self.strength * f01) * (1 - 0.6 * self.strength * high)
+        if self.grass:
+            # grass hides the foot of the trunk
+            keep *= np.clip(0.15 + xyz[:, 2] / 0.08, 0, 1).astype(np.float32)
+        return keep
 
 
 def ground_points(rng, n, radius_inner, radius_outer, trunk_base_r):

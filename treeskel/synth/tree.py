@@ -189,7 +189,7 @@ def make_tree(params: SynthParams, progress: Callable[[str, float], None] | None
     n_ground = int(round(params.ground_share * n)) if params.ground else 0
     n_tree = n - n_out - n_fringe - n_ground
 
-    density = scene.DensityField(r_surf, params.density_variation)
+    density = scene.DensityField(r_surf, params.density_variation, grass=params.ground)
     areas = segment_areas(seg)
     mean_keep = float(np.sum(areas * density(0.5 * (seg.a + seg.b))) / areas.sum())
     want = n_tree * _INSIDE_SLACK / (1 - params.hole_rate) / mean_keep
