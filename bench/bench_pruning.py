@@ -77,8 +77,11 @@ def strip_radii(graph):
 
 def diameter_errors(est, truth) -> np.ndarray:
     """|d_est - d_true| over truth branch nodes with d_true >= 2 cm (nearest estimated node within 3 cm)."""
-    tl = apply_transform(np.array(truth.transform), np.array([n.xyz for n in truth.nodes]))
-    el = apply_transform(np.array(est.transform), np.array([n.xyz for n in est.nodes]))
+    # Both graphs are in the input frame; compare them in the true levelled frame (the estimated
+    # levelling of a full run differs a little from the truth's).
+    t = np.array(truth.transform)
+    tl = apply_transform(t, np.array([n.xyz for n in truth.nodes]))
+    el = apply_transform(t, np.array([n.xyz for n in est.nodes]))
     tr = np.array([2 * (n.radius or 0) for n in truth.nodes])
     er = np.array([2 * (n.radius or 0) for n in est.nodes])
     tk = np.array([n.kind == "branch" for n in truth.nodes])
@@ -101,7 +104,7 @@ def _pca_dir(p: np.ndarray, ref: np.ndarray) -> np.ndarray:
 def elevation_errors(est, truth_desc, span: float = 0.5) -> tuple[np.ndarray, int]:
     """Elevation error of the first ``span`` of each truth lateral (>= span long); and how many were tried."""
     ctx = Context(truth_desc)
-    et = Topology.from_graph(est)
+    et = Topology.from_graph(est, np.array(truth_desc.transform))
     etree = cKDTree(et.pos)
     errs, tried = [], 0
     for sid, seg in ctx.segments.items():
@@ -172,7 +175,7 @@ def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool) 
     # Is the planted branch in the graph at all (half of its skeleton nodes within 5 cm of a graph node)?
     tl = apply_transform(np.array(tree.skeleton.transform), np.array([n.xyz for n in tree.skeleton.nodes]))
     index = {n.id: k for k, n in enumerate(tree.skeleton.nodes)}
-    est = cKDTree(apply_transform(np.array(graph.transform), np.array([n.xyz for n in graph.nodes])))
+    est = cKDTree(apply_transform(np.array(tree.skeleton.transform), np.array([n.xyz for n in graph.nodes])))
     out["present"] = [bool(np.median(est.query(tl[[index[i] for i in d["node_ids"]]])[0]) < 0.05) if d["node_ids"] else False
                       for d in tree.pruning_truth]
     tm = graph.trunk
