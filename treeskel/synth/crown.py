@@ -4,9 +4,18 @@ All lengths in metres, angles in degrees, in the levelled local frame (see
 :mod:`treeskel.synth.architecture`). The design draws every random number from the one Generator
 it is given, in a fixed order, so a seed gives one tree.
 
-Natural branches are grown so that they do not look like pruning targets: laterals are at most
-0.45 of their parent's radius, never point into the crown, never hang below -10 deg. The planted
-defects are the deliberate exceptions (see :mod:`treeskel.synth.defects`).
+Natural branches are grown so that they do not look like pruning targets: laterals are 0.3-0.47 of
+their parent's radius, leave it at 35-62 deg, never head into the crown, never hang below -10 deg
+and keep 4 cm clear of other major branches (else they are re-grown or stopped short); minor
+shoots stop short of other wood. The planted defects are the deliberate exceptions (see
+:mod:`treeskel.synth.defects`); natural crossings that still happen are in the pruning truth.
+
+The crown: a clear stem of ``clear_stem``, then ``n_leading`` scaffolds leaving the trunk 12-25 cm
+apart along it (the last two from the trunk's top), 40-70 deg from vertical with evenly spread
+azimuths, 2.3-3.6 m long (times a per-tree size of 0.95-1.3), curving up toward their tips; or,
+with ``central_leader``, the last one a near-vertical leader (the pyramid crown). Scaffolds carry
+major laterals every 22-50 cm, laterals their own laterals, every major axis 6-7 minor shoots per
+metre (22 % near-vertical water sprouts on near-horizontal parents, 15 % spurs).
 """
 
 from __future__ import annotations

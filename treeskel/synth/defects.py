@@ -1,7 +1,7 @@
 """Planted pruning defects: branches a grower would remove, grown on purpose with known geometry.
 
 =============  ======================================================================
-kind           what is planted (all major: base radius >= 14 mm or 0.32-0.42 of the parent)
+kind           what is planted (all major: radius 0.32-0.42 of the parent's, at least 14 mm)
 =============  ======================================================================
 water_sprout   a near-vertical (<= 10 deg from vertical) vigorous shoot on a scaffold, 0.8-1.4 m
 competing      a lateral of 0.72-0.85 the parent's radius, 15-28 deg from the parent's axis,
