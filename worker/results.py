@@ -16,7 +16,7 @@ def save_result(result, cloud, workdir: Path, storage, prefix: str) -> dict[str,
     if not (workdir / "labels.las").exists():
         io.write(cloud, workdir / "labels.las", fields={"label": np.asarray(result.labels, np.int32)})
     pruning = getattr(result, "pruning", None)
-    if pruning is not None and hasattr(pruning, "model_dump_json"):
+    if pruning is not None and hasattr(pruning, "model_dump_json") and not (workdir / "pruning.json").exists():
         (workdir / "pruning.json").write_text(pruning.model_dump_json(indent=1))
     etags = {}
     for item in sorted(workdir.iterdir()):
