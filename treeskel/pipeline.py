@@ -188,19 +188,24 @@ def skeletonise(
     # Stage 10: leading branches and labels.
     sub_points = np.bincount(node_of_sub[in_graph], minlength=len(centres)).astype(float)
     lead = find_leading_branches(
-        tree.parent, tree.reached, n_trunk, centres, sub_points, tree.adjacency, params.graph.merge_small_leading
+        tree.parent, tree.reached, n_trunk, centres, sub_points, tree.adjacency, params.graph.merge_small_leading,
+        min_length=params.graph.min_spur_length,
     )
+    stub = lead.trunk_stub >= 0
     sub_labels[trunk.mask] = L.TRUNK
     node_code = np.where(lead.branch_of_node > 0, L.LEADING_BASE + lead.branch_of_node, L.UNASSIGNED).astype(np.int32)
     node_code[:n_trunk] = L.TRUNK
+    node_code[stub] = L.TRUNK
     sub_labels[branch_idx] = node_code[node_of_sub[branch_idx]]
     labels = sub_labels[inverse]
 
+    # Stub nodes are folded into their trunk node: their points count there.
+    node_of_sub = np.where((node_of_sub >= 0) & stub[np.maximum(node_of_sub, 0)], lead.trunk_stub[np.maximum(node_of_sub, 0)], node_of_sub)
     node_of_input = node_of_sub[inverse]
     input_points = np.bincount(node_of_input[node_of_input >= 0], minlength=len(centres))
     radii = np.concatenate([trunk.radii, _cluster_radii(xyz[branch_idx], clusters.cluster_of_point, clusters.n_clusters)])
     nodes = finish_nodes(
-        trunk, clusters, centres, lead.parent, tree.reached, lead, radii, input_points,
+        trunk, clusters, centres, lead.parent, tree.reached & ~stub, lead, radii, input_points,
         refine_trunk=params.trunk.refine_nodes, tip_nodes=params.graph.tip_nodes,
         min_spur_length=params.graph.min_spur_length,
     )

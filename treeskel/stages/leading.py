@@ -29,11 +29,14 @@ class LeadingBranches:
         Leading branch k >= 1 of each branch node in the tree, 0 for trunk nodes and left-out nodes.
     base_nodes : ndarray of shape (n_branches,), int64
         Base node of leading branch k at index k - 1.
+    trunk_stub : ndarray of shape (n_nodes,), int64
+        For nodes of stubs folded into the trunk, the trunk node they join; -1 elsewhere.
     """
 
     parent: np.ndarray
     branch_of_node: np.ndarray
     base_nodes: np.ndarray
+    trunk_stub: np.ndarray
 
 
 def _reroot(parent: np.ndarray, new_root: int, attach_to: int) -> None:
@@ -80,6 +83,7 @@ def find_leading_branches(
     node_points: np.ndarray,
     adjacency: Adjacency,
     merge_small: float = 0.15,
+    min_length: float = 0.0,
 ) -> LeadingBranches:
     """Split the node tree into leading branches.
 
@@ -96,6 +100,9 @@ def find_leading_branches(
         Node pairs within the graph's ``max_gap`` (where a small subtree may be re-hung).
     merge_small : float
         A subtree with fewer than this fraction of the points of a leading branch it touches is merged into it.
+    min_length : float
+        A subtree reaching less than this from its base is bark of the trunk (or the stub of a scaffold
+        base inside the trunk tube), not a branch: its nodes are folded into the trunk node it hangs from.
 
     Returns
     -------
@@ -153,6 +160,16 @@ def find_leading_branches(
             top[members] = target_top
 
     top = label_subtrees()
+    trunk_stub = np.full(n, -1, np.int64)
+    if min_length > 0 and branch.any():
+        members = np.nonzero(branch)[0]
+        reach = np.zeros(n)
+        np.maximum.at(reach, top[members], np.linalg.norm(centres[members] - centres[top[members]], axis=1))
+        stub_base = np.unique(top[members])
+        stub_base = stub_base[reach[stub_base] < min_length]
+        is_stub = np.isin(top, stub_base) & branch
+        trunk_stub[is_stub] = parent[top[is_stub]]
+        branch = branch & ~is_stub
     bases = np.unique(top[branch])
     size = np.bincount(top[branch], weights=node_points[branch], minlength=n)[bases]
     trunk_c = centres[parent[bases]] if len(bases) else np.zeros((0, 3))
@@ -164,4 +181,4 @@ def find_leading_branches(
     k_of_base[bases] = np.arange(1, len(bases) + 1)
     branch_of_node = np.zeros(n, np.int64)
     branch_of_node[branch] = k_of_base[top[branch]]
-    return LeadingBranches(parent=parent, branch_of_node=branch_of_node, base_nodes=bases)
+    return LeadingBranches(parent=parent, branch_of_node=branch_of_node, base_nodes=bases, trunk_stub=trunk_stub)
