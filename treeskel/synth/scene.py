@@ -38,10 +38,11 @@ def fourier_field(rng: np.random.Generator, dim: int, n_waves: int, wavelengths:
     return f
 
 
-def hole_mask(rng, xyz, nrm, seg_axis, n_axes, hole_rate, trunk_top):
+def hole_mask(rng, xyz, nrm, seg_axis, n_axes, hole_rate, trunk_top, radius=None):
     """True for points kept. Holes are contiguous: the lowest ``hole_rate`` share of a smooth field,
     biased toward what a camera ring at 1.5-1.9 m sees badly (upper sides of high branches, the inner
-    crown) and toward one side of a few branches (one-sided coverage)."""
+    crown, the thinnest twigs against the sky) and toward one side of a few branches (one-sided
+    coverage)."""
     if hole_rate <= 0:
         return np.ones(len(xyz), dtype=bool)
     field = fourier_field(rng, 3, 10, (0.12, 0.6))
@@ -55,6 +56,8 @@ def hole_mask(rng, xyz, nrm, seg_axis, n_axes, hole_rate, trunk_top):
     score -= 0.9 * high * np.maximum(nrm[:, 2], 0)
     rho = np.hypot(xyz[:, 0], xyz[:, 1])
     score -= (0.6 * np.exp(-((rho / 0.7) ** 2)) * (z > trunk_top + 0.2)).astype(np.float32)
+    if radius is not None:
+        score -= (0.5 * np.clip((0.004 - radius) / 0.002, 0, 1)).astype(np.float32)
     one_sided = rng.random(n_axes) < 0.2
     side = rng.normal(size=(n_axes, 3))
     side[:, 2] *= 0.3

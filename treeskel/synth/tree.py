@@ -189,6 +189,7 @@ def make_tree(params: SynthParams, progress: Callable[[str, float], None] | None
     n_ground = int(round(params.ground_share * n)) if params.ground else 0
     n_tree = n - n_out - n_fringe - n_ground
 
+    seg_mid_radius = 0.5 * (seg.r0 + seg.r1)
     density = scene.DensityField(r_surf, params.density_variation, grass=params.ground)
     areas = segment_areas(seg)
     mean_keep = float(np.sum(areas * density(0.5 * (seg.a + seg.b))) / areas.sum())
@@ -198,7 +199,8 @@ def make_tree(params: SynthParams, progress: Callable[[str, float], None] | None
         xyz, nrm, sid = sample(seg, arch, spacing, r_surf)
         keep = r_surf.random(len(xyz), dtype=np.float32) < density(xyz)
         xyz, nrm, sid = xyz[keep], nrm[keep], sid[keep]
-        keep = scene.hole_mask(r_surf, xyz, nrm, seg.axis[sid], len(arch.axes), params.hole_rate, arch.trunk_top)
+        keep = scene.hole_mask(r_surf, xyz, nrm, seg.axis[sid], len(arch.axes), params.hole_rate, arch.trunk_top,
+                               radius=seg_mid_radius[sid])  # fmt: skip
         xyz, nrm, sid = xyz[keep], nrm[keep], sid[keep]
         if len(xyz) >= n_tree:
             break
