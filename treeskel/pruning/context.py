@@ -193,6 +193,9 @@ class Context:
         """
         t = self.topo
         nodes = lat.axis_nodes
+        virtual = self._virtual_cut(lat, collar_offset)
+        if virtual is not None:
+            return virtual
         d = self._exit_distance(lat, collar_offset)
         p = t.path_point(lat.junction, nodes, d)
         q = t.path_point(lat.junction, nodes, d + 0.02)
@@ -205,6 +208,68 @@ class Context:
         r_along = np.concatenate([[self.radius[nodes[0]]], self.radius[nodes]])
         diameter = float(2 * np.interp(d, s, r_along))
         return p, direction, diameter
+
+    def _distance_to_parent(self, line: list[int], q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance of points ``q`` (k, 3) to the parent's centre line and the parent's radius there."""
+        t = self.topo
+        a, b = t.pos[line[:-1]], t.pos[line[1:]]
+        ra, rb = self.radius[line[:-1]], self.radius[line[1:]]
+        ab = b - a
+        tt = np.clip(np.einsum("qkd,kd->qk", q[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+        dist = np.linalg.norm(q[:, None, :] - (a[None] + tt[..., None] * ab[None]), axis=2)
+        k = np.argmin(dist, axis=1)
+        rows = np.arange(len(q))
+        return dist[rows, k], ra[k] + tt[rows, k] * (rb[k] - ra[k])
+
+    def _virtual_cut(self, lat: Lateral, collar_offset: float, span: float = 0.3, back: float = 0.5,
+                     step: float = 0.005):
+        """Cut from the branch's own axis line, extended back to where it meets the parent's.
+
+        Where two branches part at a narrow angle, their points stay merged for a while and the
+        graph's fork sits too far out. The branch's nodes clear of the parent's bark give its axis;
+        followed back, it meets the parent's axis at the true fork, and the cut is where that line
+        leaves the parent's bark plus the collar offset. None when the lines do not meet.
+        """
+        t = self.topo
+        line = self.parent_line(lat)
+        if len(line) < 2:
+            return None
+        path_nodes = lat.axis_nodes
+        dist, rp = self._distance_to_parent(line, t.pos[path_nodes])
+        s = np.cumsum(np.linalg.norm(np.diff(np.vstack([t.pos[lat.junction][None], t.pos[path_nodes]]), axis=0), axis=1))
+        outside = np.flatnonzero(dist >= rp)
+        if len(outside) == 0:
+            return None
+        first = outside[0]
+        use = [k for k in range(first, len(path_nodes)) if s[k] - s[first] <= span]
+        if len(use) < 2:
+            return None
+        pts = t.pos[[path_nodes[k] for k in use]]
+        centre = pts.mean(axis=0)
+        _, vecs = np.linalg.eigh((pts - centre).T @ (pts - centre))
+        d = vecs[:, -1]
+        if d @ (pts[-1] - pts[0]) < 0:
+            d = -d
+        origin = pts[0]
+        v = np.arange(-back, span, step)
+        q = origin + v[:, None] * d
+        qd, qr = self._distance_to_parent(line, q)
+        # Right at a fork the parent's fitted radius swells with the branch's own points: above the
+        # radius upstream of the junction, that one is the better measure of the parent's bark.
+        qr = np.minimum(qr, self.parent_radius(lat))
+        behind = v <= 0
+        k_min = int(np.argmin(np.where(behind, qd, np.inf)))
+        if qd[k_min] > qr[k_min]:
+            return None  # the branch's line never enters the parent's wood
+        ahead = np.flatnonzero((np.arange(len(v)) > k_min) & (qd >= qr + collar_offset))
+        if len(ahead) == 0:
+            return None
+        p = q[ahead[0]]
+        # diameter from the branch's nodes clear of the bark, nearest the cut along the line
+        proj = (t.pos[path_nodes[first:]] - origin) @ d
+        order = np.argsort(proj, kind="stable")
+        diameter = float(2 * np.interp(v[ahead[0]], proj[order], self.radius[path_nodes[first:]][order]))
+        return p, d, diameter
 
     def _exit_distance(self, lat: Lateral, collar_offset: float, step: float = 0.005) -> float:
         t = self.topo

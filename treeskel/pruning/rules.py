@@ -17,6 +17,9 @@ from treeskel.schema import RuleHit
 
 Hits = dict[int, list[RuleHit]]
 
+#: Edges longer than this (three times the usual node spacing of a few cm) bridge holes, m.
+BRIDGE_EDGE = 0.15
+
 
 def _add(hits: Hits, sid: int, hit: RuleHit) -> None:
     hits.setdefault(sid, []).append(hit)
@@ -163,6 +166,12 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
     child = np.flatnonzero(t.parent >= 0)
     par = t.parent[child]
     seg_len = np.linalg.norm(t.pos[child] - t.pos[par], axis=1)
+    # An edge much longer than the node spacing bridges a hole in the cloud: its straight line is a
+    # guess, and a contact seen only on a guess is no evidence of rubbing.
+    solid = seg_len <= BRIDGE_EDGE
+    child, par, seg_len = child[solid], par[solid], seg_len[solid]
+    if len(child) == 0:
+        return {}
     n_samples = np.maximum(1, np.ceil(seg_len / step).astype(int))
     edge = np.repeat(np.arange(len(child)), n_samples)
     frac = (np.concatenate([np.arange(k) for k in n_samples]) + 0.5) / n_samples[edge]
