@@ -208,10 +208,15 @@ def make_tree(params: SynthParams, progress: Callable[[str, float], None] | None
         spacing *= float(np.sqrt(len(xyz) / (n_tree * 1.05)))
     if len(xyz) > n_tree:
         xyz, nrm, sid = _thin_to(r_surf, n_tree, xyz, nrm, sid)
+    elif len(xyz) < n_tree:
+        # never seen in practice: make up a deficit with doubly reconstructed points (the noise
+        # added below separates them)
+        extra = r_surf.integers(0, len(xyz), n_tree - len(xyz))
+        xyz, nrm, sid = np.vstack([xyz, xyz[extra]]), np.vstack([nrm, nrm[extra]]), np.concatenate([sid, sid[extra]])
     tick("bark")
     if params.noise_sigma > 0:
         # photogrammetry reconstructs thin wood less sharply: noise grows on thin branches
-        sigma = params.noise_sigma * noise_factor(0.5 * (seg.r0 + seg.r1)[sid])
+        sigma = params.noise_sigma * noise_factor(seg_mid_radius[sid])
         xyz = xyz + r_surf.normal(0, 1, xyz.shape) * sigma[:, None]
 
     # per-segment truth, then per point
@@ -221,12 +226,11 @@ def make_tree(params: SynthParams, progress: Callable[[str, float], None] | None
     seg_node = np.array(
         [sk.ids[(a, j)] if m else -1 for a, j, m in zip(seg.axis, seg.node, seg.major, strict=True)], dtype=np.int32
     )
-    seg_radius = 0.5 * (seg.r0 + seg.r1)
     tree_label = seg_label[sid].astype(L.DTYPE)
     tree_kind = seg_kind[sid].astype(np.int8)
     tree_node = seg_node[sid]
 
-    f_xyz, f_src = scene.fringe_points(r_scene, n_fringe, xyz, nrm, seg_radius[sid])
+    f_xyz, f_src = scene.fringe_points(r_scene, n_fringe, xyz, nrm, seg_mid_radius[sid])
     parts_xyz = [xyz, f_xyz]
     parts_kind = [tree_kind, np.full(len(f_xyz), scene.FRINGE, np.int8)]
     parts_nrm = [nrm, nrm[f_src] if len(f_xyz) else np.empty((0, 3), np.float32)]
