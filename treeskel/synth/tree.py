@@ -85,6 +85,7 @@ class SynthTree:
     resolved: dict
     architecture: Architecture = field(repr=False)
     timings: dict = field(default_factory=dict, repr=False)
+    node_facts: dict = field(default_factory=dict, repr=False)
 
     def truth_dict(self) -> dict:
         """Everything of the truth that is not an array or a graph (``truth.json``)."""
@@ -95,7 +96,13 @@ class SynthTree:
             "trunk_diameter_05": self.trunk_diameter_05,
             "trunk_diameter_13": self.trunk_diameter_13,
             "pruning": self.pruning_truth,
-            "segments": segment_table(self.skeleton, self.reference, self.ground_transform),
+            "segments": segment_table(
+                self.skeleton,
+                self.reference,
+                self.ground_transform,
+                self.node_facts.get("order"),
+                self.node_facts.get("axis_kind"),
+            ),  # fmt: skip
             "point_kinds": list(scene.POINT_KINDS),
             "major_definition": {
                 "min_base_radius": MAJOR_MIN_RADIUS,
@@ -315,6 +322,7 @@ def make_tree(params: SynthParams, progress: Callable[[str, float], None] | None
         resolved=res,
         architecture=arch,
         timings=timings,
+        node_facts={"order": sk.extra["order"], "axis_kind": sk.extra["axis_kind"]},
     )
 
 

@@ -56,7 +56,7 @@ class SkeletonIndex:
 
 def index_skeleton(arch) -> SkeletonIndex:
     ids: dict[tuple[int, int], int] = {}
-    xyz, rad, par, kind, lead = [], [], [], [], []
+    xyz, rad, par, kind, lead, axis = [], [], [], [], [], []
     for ax in arch.axes:
         if not ax.major:
             continue
@@ -71,7 +71,12 @@ def index_skeleton(arch) -> SkeletonIndex:
             par.append(-1 if (j == 0) else ids[(ax.id, j - 1)])
             kind.append("trunk" if ax.kind == "trunk" else "branch")
             lead.append(None if ax.kind == "trunk" else ax.leading)
-    return SkeletonIndex(ids, np.array(xyz), np.array(rad), np.array(par), kind, lead)
+            axis.append(ax.id)
+    sk = SkeletonIndex(ids, np.array(xyz), np.array(rad), np.array(par), kind, lead)
+    sk.extra["axis"] = axis
+    sk.extra["order"] = [arch.axes[a].order for a in axis]
+    sk.extra["axis_kind"] = [arch.axes[a].defect or arch.axes[a].kind for a in axis]
+    return sk
 
 
 def skeleton_graph(
@@ -167,13 +172,18 @@ def reference_graph(skeleton: TreeGraph) -> TreeGraph:
     )
 
 
-def segment_table(skeleton: TreeGraph, reference: TreeGraph, G: np.ndarray) -> list[dict]:
+def segment_table(
+    skeleton: TreeGraph, reference: TreeGraph, G: np.ndarray, node_order: list[int] | None = None,
+    node_axis_kind: list[str] | None = None,
+) -> list[dict]:  # fmt: skip
     """True geometry of every branch segment (reference edge: fork to fork or fork to tip).
 
     ``length`` follows the skeleton path; ``elevation_deg`` and ``azimuth_deg`` are of the chord in
     the levelled frame (azimuth counter-clockwise from the levelled +x axis); ``base_diameter`` is
     taken 5 cm past the first node after the start fork (for a branch: past where it leaves the
-    parent's bark), ``tip_diameter`` at the end node.
+    parent's bark), ``tip_diameter`` at the end node. With the generator's per-node axis facts,
+    ``order`` (0 trunk, 1 scaffolds and leader, 2 their laterals, ...; an axis keeps its order past
+    its forks) and ``axis_kind`` (trunk, scaffold, lateral or the planted defect's kind).
     """
     nodes = skeleton.node_index()
     parent = {e.target: e.source for e in skeleton.edges}
@@ -199,6 +209,8 @@ def segment_table(skeleton: TreeGraph, reference: TreeGraph, G: np.ndarray) -> l
             # the start fork's radius is the parent's: measure from the next node on
             "base_diameter": float(2 * np.interp(min(s[1] + 0.05, s[-1]), s[1:], rad[1:])),
             "tip_diameter": float(2 * rad[-1]),
+            **({"order": node_order[e.target]} if node_order is not None else {}),
+            **({"axis_kind": node_axis_kind[e.target]} if node_axis_kind is not None else {}),
         })  # fmt: skip
     return out
 
