@@ -14,8 +14,8 @@ The crown: a clear stem of ``clear_stem``, then ``n_leading`` scaffolds leaving 
 apart along it (the last two from the trunk's top), 40-70 deg from vertical with evenly spread
 azimuths, 2.3-3.6 m long (times a per-tree size of 0.95-1.3), curving up toward their tips; or,
 with ``central_leader``, the last one a near-vertical leader (the pyramid crown). Scaffolds carry
-major laterals every 22-50 cm, laterals their own laterals, every major axis 6-7 minor shoots per
-metre (22 % near-vertical water sprouts on near-horizontal parents, 15 % spurs).
+major laterals every 22-50 cm, laterals their own laterals, every major axis minor shoots per
+metre (8-9; 22 % near-vertical water sprouts on near-horizontal parents, 15 % spurs).
 """
 
 from __future__ import annotations
@@ -312,7 +312,7 @@ class CrownDesigner:
             kids = self.laterals_light(pts, s, c["order"])
         ax = self.major(
             parent, j, kind, c["order"], parent.leading, c["r"], pts, s, taper, kids,
-            shoot_density=1.5 if c.get("defect") else 6.0,
+            shoot_density=1.5 if c.get("defect") else 8.0,
             defect=c.get("defect"),
         )  # fmt: skip
         ax.info.update({k: c[k] for k in ("crosses_leading", "gap") if k in c})
@@ -423,7 +423,7 @@ def design(
         nat = [p for p in nat if all(abs(p["node"] - t) > 3 for t in taken)]
         taper = np.log(max(c["r"] / 0.014, 1.01)) / c["s"][-1] * 0.5
         cd.major(
-            trunk, c["node"], "scaffold", 1, k + 1, c["r"], c["pts"], c["s"], taper, plans[k] + nat, shoot_density=7.0
+            trunk, c["node"], "scaffold", 1, k + 1, c["r"], c["pts"], c["s"], taper, plans[k] + nat, shoot_density=9.0
         )
     # a few epicormic shoots on the trunk itself
     for _ in range(int(rng.integers(0, 4))):
