@@ -247,3 +247,24 @@ def test_inward_is_not_judged_off_an_upright_leader():
     assert "inward" not in fired
     _, fired_low = _fired(b.graph(), "inward", inward_max_parent_elevation_deg=90)
     assert "inward" in fired_low
+
+
+def test_implausible_forks_are_not_judged():
+    # a "lateral" three times thicker than its parent: the graph runs the wrong way there
+    b = TreeBuilder()
+    t = b.trunk(height=1.6, radius=0.12)
+    thin = b.branch(t[-1], elevation=30, azimuth=0, length=1.0, r0=0.015, r1=0.012, leading=1)
+    b.branch(thin[-1], elevation=35, azimuth=60, length=1.5, r0=0.045, r1=0.03, leading=1)
+    b.branch(thin[-1], elevation=20, azimuth=-10, length=1.0, r0=0.012, r1=0.01, leading=1)
+    report = find_candidates(b.graph())
+    assert report.candidates == [] and any("implausible" in w for w in report.warnings)
+    # a fork reached by a parent running steeply down into it
+    b = TreeBuilder()
+    t = b.trunk(height=1.6, radius=0.12)
+    up = b.branch(t[-1], elevation=60, azimuth=0, length=1.0, r0=0.05, r1=0.04, leading=1)
+    down = b.branch(up[-1], elevation=-40, azimuth=0, length=0.6, r0=0.04, r1=0.035, leading=1)
+    side = b.branch(down[-1], elevation=-45, azimuth=90, length=0.6, r0=0.013, r1=0.01, leading=1)
+    b.branch(down[-1], elevation=-35, azimuth=0, length=0.8, r0=0.03, r1=0.02, leading=1)
+    report = find_candidates(b.graph(), PruningParams(rules=("hanger",)))
+    assert not any(side[0] in c.removed_nodes for c in report.candidates)
+    assert any("implausible" in w for w in report.warnings)

@@ -17,6 +17,12 @@ from treeskel.schema import PruningCandidate, PruningReport, RuleHit, TreeGraph
 
 __all__ = ["find_candidates", "priority"]
 
+#: Laterals whose parent runs down into their fork steeper than this are not judged, deg.
+DOWNWARD_PARENT_DEG = -15.0
+#: Laterals more than this times their parent's diameter are not judged (pipe model: a child is at
+#: most about as thick as its parent; fitted radii at forks allow some slack).
+MAX_PLAUSIBLE_RATIO = 1.3
+
 #: How far past its threshold a measure must be to double a rule's contribution, per unit.
 EXCESS_SCALE = {"deg": 30.0, "ratio": 0.5, "m": 0.05}
 
@@ -81,18 +87,33 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
     p = _params(params)
     ctx = Context(graph)
     lats = {}
+    skipped = 0
     for sid in sorted(ctx.segments):
         seg = ctx.segments[sid]
         if sid == 0 or seg.continues_parent:
             continue
         lat = ctx.lateral(sid)
-        if lat is not None and ctx.reach(sid) >= p.min_branch_length:
-            lats[sid] = lat
+        if lat is None or ctx.reach(sid) < p.min_branch_length:
+            continue
+        if lat.parent_elevation < DOWNWARD_PARENT_DEG:
+            # A graph rooted at the trunk base that runs downward into a fork has usually entered
+            # the branch from above (a path through a contact or a hole); what hangs off it is not
+            # judged. A real downward parent is a hanger, whose own cut removes everything on it.
+            skipped += 1
+            continue
+        if lat.ratio > MAX_PLAUSIBLE_RATIO:
+            # much thicker than its parent: against the pipe model, the graph runs the wrong way here
+            skipped += 1
+            continue
+        lats[sid] = lat
     hits: dict[int, list[RuleHit]] = {}
     for name in p.rules:
         for sid, hs in RULES[name](ctx, lats, p).items():
             hits.setdefault(sid, []).extend(hs)
     warnings: list[str] = []
+    if skipped:
+        warnings.append(f"{skipped} branch(es) not judged: the graph around their fork is implausible (the parent "
+                        "runs downward into it, or is much thinner than the branch)")
     # A cut inside a branch that is cut anyway is redundant: keep the one nearest the trunk.
     fired = sorted(hits)
     removed_by = {sid: set(ctx.removed(sid)) for sid in fired}
