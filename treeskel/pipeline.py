@@ -22,7 +22,7 @@ from treeskel.errors import PipelineError
 from treeskel.params import PipelineParams
 from treeskel.result import Result
 from treeskel.schema import ModelInfo, RunReport, StageTiming, TreeGraph
-from treeskel.stages.branch_nodes import cluster_branches
+from treeskel.stages.branch_nodes import cluster_branches, point_spacing
 from treeskel.stages.finish import NodeSet, finish_nodes
 from treeskel.stages.graph import build_tree
 from treeskel.stages.leading import depth_order, find_leading_branches
@@ -182,7 +182,14 @@ def skeletonise(
     node_of_sub[branch_idx] = n_trunk + clusters.cluster_of_point
     centres = np.vstack([trunk.centres, clusters.centres])
     in_graph = np.nonzero(node_of_sub >= 0)[0]
-    tree = build_tree(xyz[in_graph], node_of_sub[in_graph], centres, n_trunk, params.graph)
+    graph_params = params.graph
+    spacing = point_spacing(xyz[in_graph])
+    if 3 * spacing > graph_params.max_gap:
+        # A cloud sparser than the gap rule leaves every cluster isolated: link at three point spacings.
+        gap = round(3 * spacing, 4)
+        warnings.append(f"sparse cloud (median point spacing {100 * spacing:.1f} cm): clusters linked at {100 * gap:.1f} cm instead of {100 * graph_params.max_gap:.1f} cm")
+        graph_params = graph_params.model_copy(update={"max_gap": gap, "bridge_max_gap": max(graph_params.bridge_max_gap, 2 * gap)})
+    tree = build_tree(xyz[in_graph], node_of_sub[in_graph], centres, n_trunk, graph_params)
     clock.stage("graph", _STAGES[2][1])
 
     # Stage 10: leading branches and labels.

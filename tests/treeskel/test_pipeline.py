@@ -20,7 +20,7 @@ from treeskel.synth import SynthParams, make_tree
 
 @pytest.fixture(scope="module")
 def small_tree():
-    return make_tree(SynthParams(seed=1002, n_points=60_000, hole_rate=0.1))
+    return make_tree(SynthParams(seed=1004, n_points=60_000, hole_rate=0.1))
 
 
 @pytest.mark.slow
@@ -28,10 +28,10 @@ def test_oracle_preprocessing_meets_accuracy_floors(small_tree):
     result = skeletonise(small_tree.cloud, oracle_preprocess(small_tree))
     ev = evaluate(result.graph, small_tree.reference, labels=result.labels, truth_labels=small_tree.labels)
     g = ev.graph.overall
-    # Floors a little under what this tree scores (nodes 86 %, edges 48 %, OA 97 %), so a regression fails.
-    assert g.nodes_true_pct >= 75
-    assert g.edges_true_pct >= 35
-    assert ev.points.overall_accuracy >= 93
+    # Floors a little under what this tree scores (nodes 87 %, edges 67 %, OA 97 %), so a regression fails.
+    assert g.nodes_true_pct >= 78
+    assert g.edges_true_pct >= 55
+    assert ev.points.overall_accuracy >= 94
     assert ev.points.rest_pct <= 2
 
 

@@ -61,6 +61,15 @@ def occupied_voxels(xyz: np.ndarray, size: float) -> int:
     return len(np.unique(ijk, axis=0))
 
 
+def point_spacing(xyz: np.ndarray, sample: int = 20_000) -> float:
+    """Median distance from a point to its nearest neighbour (on a fixed subset of at most ``sample`` points)."""
+    if len(xyz) < 2:
+        return 0.0
+    step = max(len(xyz) // sample, 1)
+    d, _ = cKDTree(xyz).query(xyz[::step], k=2)
+    return float(np.median(d[:, 1]))
+
+
 def _n_clusters(xyz: np.ndarray, params: NodeParams) -> int:
     k = int(round(params.clusters_per_100_voxels * occupied_voxels(xyz, params.voxel_size) / 100.0))
     return int(min(max(k, 1), len(xyz)))
@@ -196,7 +205,9 @@ def cluster_branches(xyz: np.ndarray, params: NodeParams = NodeParams(), seed: i
     else:
         labels = _kmeans(moved, _n_clusters(xyz, params), params, seed)
     if params.split_disconnected:
-        labels = _split(xyz, labels, params.voxel_size)
+        # In a cloud sparser than the voxel, neighbouring points fall in non-touching voxels: split at
+        # twice the point spacing instead, or every point would become a cluster of its own.
+        labels = _split(xyz, labels, max(params.voxel_size, 2 * point_spacing(xyz)))
     else:
         _, labels = np.unique(labels, return_inverse=True)
     k = int(labels.max()) + 1

@@ -159,40 +159,53 @@ def _plane_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(axis, u)
 
 
-def _crown_base(t, uv, t0, height, n_slices, r, params: TrunkParams) -> int:
-    """Last trunk slice: the one below the first slice where the stem has ended.
+def _track_stem(t, uv, t0, height, n_slices, r, params: TrunkParams) -> tuple[np.ndarray, int]:
+    """Follow the stem up slice by slice; returns the slice of each point (-1: not stem) and the last slice.
 
-    The stem centre is tracked upwards by circle fits. A stem slice is a hollow ring; where the last
-    scaffolds split the stem, their bark crosses the centre, so points appear in the core
-    (``core_fraction`` of the slice's tube points within ``core_radius`` * r of the centre). Where
-    branches leave sideways, the points in the shell outside the tube outnumber the tube's
-    (``crown_ratio``). Either ends the stem.
+    The stem centre is tracked by circle fits, so a leaning or curved stem stays inside its tube.
+    A stem slice is a hollow ring; where the last scaffolds split the stem their bark crosses the
+    centre, so points appear in the core (``core_fraction`` of a typical slice within ``core_radius``
+    * r of the centre). Where branches leave sideways, the points in the shell outside the tube
+    outnumber the tube's (``crown_ratio``). Either ends the stem, but never below the middle of the
+    band the cylinder was fitted to (t = 0): below it the stem is a stem by construction, and root
+    flare or ground clutter at the foot must not end it. Two empty slices in a row end it too.
     """
     outer = r + params.inlier_distance
     centre = np.zeros(2)
     slice_all = np.floor((t - t0) / height).astype(np.int64)
     order = np.argsort(slice_all, kind="stable")
     bounds = np.searchsorted(slice_all[order], np.arange(n_slices + 1))
+    member = np.full(len(t), -1, np.int64)
     seen: list[int] = []
+    empty = 0
+    last = -1
     for s in range(n_slices):
         sel = order[bounds[s] : bounds[s + 1]]
         dc = np.linalg.norm(uv[sel] - centre, axis=1)
         tube = dc <= outer
         n_tube = int(tube.sum())
-        if s == 0 or n_tube == 0:
-            continue  # the stem foot (root flare, ground clutter) never ends the trunk
+        if n_tube == 0:
+            empty += 1
+            if empty >= 2 and last >= 0:
+                break
+            continue
+        empty = 0
         # A hole in the bark thins a slice: compare with a typical slice, not only with this one.
         typical = max(n_tube, float(np.median(seen))) if seen else n_tube
-        core = int((dc < params.core_radius * r).sum())
-        ring = int(((dc > outer) & (dc <= outer + params.crown_ring_width)).sum())
-        if core > params.core_fraction * typical or ring > params.crown_ratio * n_tube:
-            return s - 1
+        above_band = t0 + (s + 0.5) * height > 0
+        if above_band and s > 0:
+            core = int((dc < params.core_radius * r).sum())
+            ring = int(((dc > outer) & (dc <= outer + params.crown_ring_width)).sum())
+            if core > params.core_fraction * typical or ring > params.crown_ratio * n_tube:
+                break
+        member[sel[tube]] = s
+        last = s
         seen.append(n_tube)
         fit = _circle_fit(uv[sel][tube & (dc > params.core_radius * r)])
         well_covered = n_tube >= 0.5 * typical
         if well_covered and fit is not None and np.linalg.norm(fit[0] - centre) < 0.3 * r and 0.5 * r < fit[1] < 1.5 * r:
             centre = fit[0]
-    return n_slices - 1
+    return member, last
 
 
 def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams = TrunkParams()) -> Trunk | None:
@@ -232,52 +245,58 @@ def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams
     d = np.linalg.norm(rel - np.outer(t, cyl.axis), axis=1)
     r = cyl.radius
     in_tube = d <= r + params.inlier_distance
-    cand = idx[in_tube]
-    if len(cand) == 0:
+    if not in_tube.any():
         return None
+    height = max(params.slice_factor * 2 * r, 1e-3)
+    u, v = _plane_basis(cyl.axis)
+    uv = np.column_stack([rel @ u, rel @ v])
 
-    comp = voxel_components(xyz[cand], params.connect_gap)
-    # The stem base is the bottom of the tube: keep the component with most points there.
+    # The stem foot: the bottom of the straight tube's part that holds the stem base.
+    comp = voxel_components(xyz[idx[in_tube]], params.connect_gap)
     t_c = t[in_tube]
     low = t_c <= t_c.min() + max(4 * r, 0.2)
     base_comp = np.bincount(comp[low]).argmax()
-    keep = comp == base_comp
-    cand, t_c = cand[keep], t_c[keep]
+    t0 = t_c[comp == base_comp].min()
 
-    height = max(params.slice_factor * 2 * r, 1e-3)
-    t0 = t_c.min()
-    n_slices = int(np.floor((t_c.max() - t0) / height)) + 1
-    slice_c = np.minimum(((t_c - t0) / height).astype(np.int64), n_slices - 1)
-    n_in = np.bincount(slice_c, minlength=n_slices)
-
-    u, v = _plane_basis(cyl.axis)
-    uv = np.column_stack([(xyz[idx] - cyl.point) @ u, (xyz[idx] - cyl.point) @ v])
-    last = n_slices - 1
     if params.crown_ring_width > 0:
-        last = _crown_base(t, uv, t0, height, n_slices, r, params)
-    last = max(last, 0)
-    # Empty slices at the top (the tube's last points may be a few stray ones) are not trunk.
-    nonempty = np.nonzero(n_in[: last + 1] > 0)[0]
-    last = int(nonempty[-1])
-    n_slices = last + 1
+        above = t >= t0
+        n_max = int(np.floor((t[above].max() - t0) / height)) + 1
+        member = np.full(len(t), -1, np.int64)
+        member[above], _ = _track_stem(t[above], uv[above], t0, height, n_max, r, params)
+    else:
+        # The paper: every point within the inlier distance of the cylinder.
+        member = np.where(in_tube & (t >= t0), np.floor((t - t0) / height).astype(np.int64), -1)
+    cand_local = np.nonzero(member >= 0)[0]
+    if len(cand_local) == 0:
+        return None
+    # Connectivity: keep the connected part holding the foot.
+    comp = voxel_components(xyz[idx[cand_local]], params.connect_gap)
+    foot_comp = np.bincount(comp[member[cand_local] == member[cand_local].min()]).argmax()
+    cand_local = cand_local[comp == foot_comp]
+    slice_c = member[cand_local]
+    cand = idx[cand_local]
+    n_slices = int(slice_c.max()) + 1
 
-    inside = slice_c <= last
     slice_of_point = np.full(m, -1, np.int64)
-    slice_of_point[cand[inside]] = slice_c[inside]
-
+    slice_of_point[cand] = slice_c
     centres = np.empty((n_slices, 3))
     radii = np.full(n_slices, r)
     for s in range(n_slices):
         mid = t0 + (s + 0.5) * height
         on_axis = cyl.point + mid * cyl.axis
-        centres[s] = on_axis
-        pts = xyz[cand[inside][slice_c[inside] == s]]
-        fit = _circle_fit(np.column_stack([(pts - on_axis) @ u, (pts - on_axis) @ v]))
-        # Trust a per-slice fit only when it agrees with the cylinder (partial coverage and
-        # branch stubs make wild circles).
-        if fit is not None and 0.5 * r <= fit[1] <= 1.5 * r and np.linalg.norm(fit[0]) <= 0.5 * r:
-            centres[s] = on_axis + fit[0][0] * u + fit[0][1] * v
+        in_slice = slice_c == s
+        if not in_slice.any():
+            centres[s] = on_axis if s == 0 else centres[s - 1] + height * cyl.axis
+            continue
+        pts_uv = uv[cand_local[in_slice]]
+        centre_uv = pts_uv.mean(axis=0)
+        fit = _circle_fit(pts_uv)
+        # Trust a per-slice fit only when it is a plausible stem circle near the slice's points
+        # (partial coverage and branch stubs make wild circles).
+        if fit is not None and 0.5 * r <= fit[1] <= 1.5 * r and np.linalg.norm(fit[0] - centre_uv) <= r:
+            centre_uv = fit[0]
             radii[s] = fit[1]
+        centres[s] = on_axis + centre_uv[0] * u + centre_uv[1] * v
     return Trunk(
         slice_of_point=slice_of_point, centres=centres, radii=radii, top=float(t0 + n_slices * height),
         foot=cyl.point + t0 * cyl.axis, cylinder=cyl,
