@@ -184,6 +184,12 @@ class GraphParams(BaseModel):
         "the cloud, the paper's named weakness); False is the paper's behaviour.",
     )
     bridge_max_gap: float = Field(0.5, gt=0, le=5, description="Largest hole bridged, m.")
+    bridge_large_gap: float = Field(
+        2.0, gt=0, le=20,
+        description="A disconnected piece holding at least bridge_large_fraction of the points is linked across gaps up "
+        "to this, m (a stem or scaffold base hidden behind foliage would otherwise lose the whole crown part).",
+    )
+    bridge_large_fraction: float = Field(0.02, gt=0, le=1, description="Share of the graph's points that makes a piece large.")
     bridge_direction_weight: float = Field(
         1.0, ge=0, le=10,
         description="How much a bridge across a hole is penalised for not following the direction of the branch it "
