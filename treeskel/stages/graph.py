@@ -272,11 +272,19 @@ def _bridge(xyz, node, centres, parent, reached, adj, params: GraphParams):
     attached = reached.copy()
     comp_done = np.zeros(n_comp, bool)
     bi, bj, bd = [], [], []
-    levels = np.geomspace(params.max_gap * 1.5, params.bridge_max_gap, 6)
-    for level in levels:
+    levels = list(np.geomspace(params.max_gap * 1.5, params.bridge_max_gap, 6))
+    # Last, a large piece of crown cut off by a big occlusion (a stem hidden behind foliage) is
+    # linked at any gap up to bridge_large_gap: leaving it out would lose a whole branch.
+    comp_points = np.bincount(point_comp[un], minlength=n_comp)
+    large = comp_points >= params.bridge_large_fraction * len(xyz)
+    if params.bridge_large_gap > params.bridge_max_gap and large.any():
+        levels.append(params.bridge_large_gap)
+    for li, level in enumerate(levels):
+        only_large = li == len(levels) - 1 and level == params.bridge_large_gap and level > params.bridge_max_gap
         while True:
             tree_pts = np.nonzero(attached[node])[0]
-            todo = np.nonzero(un & ~comp_done[np.maximum(point_comp, 0)])[0]
+            eligible = ~comp_done & (large if only_large else True)
+            todo = np.nonzero(un & eligible[np.maximum(point_comp, 0)])[0]
             if len(todo) == 0 or len(tree_pts) == 0:
                 break
             reached_tree = cKDTree(xyz[tree_pts])
