@@ -3,9 +3,10 @@
 Three parts (``--part``):
 
 - ``accuracy``: ``treeskel.preprocess.run`` with the trained models on held-out synthetic trees
-  (seeds from 1000 on; training uses seeds below 1000), scored on every input point: ground/tree OA,
-  major/minor OA (on points that are wood in both truth and result), colour-noise recall/precision,
-  and tree points lost as noise. Printed beside the paper's numbers.
+  (seeds from 1000 on; training uses seeds below 1000), each coloured tree also with its colour
+  removed, scored on every input point: ground/tree OA, major/minor OA (on points that are wood in
+  both truth and result), noise recall/precision, and tree points lost as noise. Printed beside
+  the paper's numbers.
 - ``forest``: what a smaller major/minor forest costs. Rows are collected from the training trees
   and the held-out trees once; forests of several sizes are fitted on the same rows and scored on the
   held-out rows, with fit time and prediction time per million points (2 cores).
@@ -61,19 +62,27 @@ def score(truth: np.ndarray, result: np.ndarray) -> dict[str, float]:
 
 
 def part_accuracy(models, seeds: list[int], params: PipelineParams) -> None:
-    rows = []
+    from treeskel.cloud import Cloud
+
+    rows: dict[str, list[dict[str, float]]] = {"as generated": [], "colour removed": []}
     for s in seeds:
         cloud, truth = synthetic_tree(s)
-        pre = preprocess.run(cloud, params, models)
-        res = pre.labels[pre.inverse]
-        sc = score(truth, res)
-        rows.append(sc)
-        extra = f"colour={cloud.has_colour!s:5} ground={'yes' if (truth == L.GROUND).any() else 'no ':3}"
-        print(f"seed {s}: {len(cloud):>7} pts {extra} " + "  ".join(f"{k} {v:6.2f}" for k, v in sc.items()), flush=True)
-    print("\n| score | this (mean, min over trees) | paper | target |\n|---|---|---|---|")
-    for k in rows[0]:
-        vals = [r[k] for r in rows]
-        print(f"| {k} | {np.mean(vals):.2f} ({np.min(vals):.2f}) | {PAPER.get(k, '-')} | {TARGET.get(k, '-')} |")
+        variants = [("as generated", cloud)]
+        if cloud.has_colour:
+            variants.append(("colour removed", Cloud(cloud.xyz)))
+        for variant, c in variants:
+            pre = preprocess.run(c, params, models)
+            sc = score(truth, pre.labels[pre.inverse])
+            rows[variant].append(sc)
+            extra = f"colour={c.has_colour!s:5} ground={'yes' if (truth == L.GROUND).any() else 'no ':3}"
+            print(f"seed {s}: {len(c):>7} pts {extra} " + "  ".join(f"{k} {v:6.2f}" for k, v in sc.items()), flush=True)
+    for variant, rs in rows.items():
+        if not rs:
+            continue
+        print(f"\n{variant} ({len(rs)} trees)\n\n| score | this (mean, min over trees) | paper | target |\n|---|---|---|---|")
+        for k in rs[0]:
+            vals = [r[k] for r in rs]
+            print(f"| {k} | {np.mean(vals):.2f} ({np.min(vals):.2f}) | {PAPER.get(k, '-')} | {TARGET.get(k, '-')} |")
 
 
 def part_forest(seeds: list[int], train_trees: int, params: PipelineParams) -> None:

@@ -46,7 +46,7 @@ def synthetic_tree(seed: int, points: tuple[int, int] = (150_000, 450_000)):
         n_points=int(rng.integers(points[0], points[1] + 1)),
         tilt_deg=float(rng.uniform(0, 10)),
         hole_rate=float(rng.uniform(0.05, 0.5)),
-        colour=bool(rng.random() < 0.75),
+        colour=bool(rng.random() < 0.5),
         ground=bool(rng.random() < 0.85),
     )
     tree = make_tree(sp)
@@ -63,12 +63,13 @@ def training_rows(
     """Feature rows and targets per role from one labelled cloud, as the pipeline would see them.
 
     The ground rows come from the pipeline's own subsample, levelling and candidate band; the colour
-    rows from the points that are not ground; the branch rows from the points that are tree wood
-    (trunk, minor, leading, unassigned), with the trunk cylinder fitted to them, as voxel rows when
-    ``params.branches.predict_voxel`` is set (target: the voxel's majority class). Target 1 is
-    ground, noise and major respectively.
+    rows from the points that are not ground; the branch rows from the tree wood (trunk, minor,
+    leading, unassigned), with features computed on what that stage sees at run time (wood, plus
+    the fringe noise when the cloud has no colour, after outlier removal, with the trunk cylinder),
+    as voxel rows when ``params.branches.predict_voxel`` is set (target: the majority class of the
+    voxel's wood). Target 1 is ground, noise and major respectively.
     """
-    from treeskel.stages import branch_classifier, colour_noise, features, ground_filter
+    from treeskel.stages import branch_classifier, colour_noise, features, ground_filter, outliers
     from treeskel.stages.cylinder import fit_trunk
     from treeskel.stages.ground import apply_transform, fit_ground
     from treeskel.stages.subsample import subsample
@@ -91,14 +92,24 @@ def training_rows(
         X = colour_noise.features(xyz[not_ground], cloud.rgb[sub.index][not_ground])
         pick = _cap(rng, len(not_ground), rows_per_tree)
         rows["colour_noise"] = (X[pick], (lab[not_ground[pick]] == L.NOISE).astype(np.int8))
-    wood = np.flatnonzero(L.is_tree(lab))
-    if len(wood) and (lab[wood] == L.MINOR).any():
-        cyl = fit_trunk(xyz[wood], params.cylinder, seed=params.seed)
-        X = features.compute(xyz[wood], params.branches.radii, params.branches.feature_grids, cyl)
-        Xv, inverse = branch_classifier.voxel_rows(xyz[wood], X, params.branches.predict_voxel)
-        yv = branch_classifier.voxel_targets(inverse, L.is_major(lab[wood]))
-        pick = _cap(rng, len(yv), rows_per_tree)
-        rows["branches"] = (Xv[pick], yv[pick])
+    # The branch forest sees the wood plus whatever noise the earlier stages leave (with colour the
+    # colour forest takes nearly all of it; without colour the fringe stays), after outlier removal:
+    # the features are computed on that, the rows and targets come from its wood.
+    ctx = np.flatnonzero(L.is_tree(lab) | ((lab == L.NOISE) & (cloud.rgb is None)))
+    if len(ctx) and (lab[ctx] == L.MINOR).any():
+        first = fit_trunk(xyz[ctx], params.cylinder, seed=params.seed)
+        near = None if first is None else np.abs(first.distance(xyz[ctx])) <= params.trunk.inlier_distance
+        ctx = ctx[outliers.remove_outliers(xyz[ctx], params.outliers, near).keep]
+        cyl = fit_trunk(xyz[ctx], params.cylinder, seed=params.seed)
+        X = features.compute(xyz[ctx], params.branches.radii, params.branches.feature_grids, cyl)
+        Xv, inverse = branch_classifier.voxel_rows(xyz[ctx], X, params.branches.predict_voxel)
+        wood = L.is_tree(lab[ctx]).astype(np.float64)
+        n_wood = np.bincount(inverse, weights=wood, minlength=len(Xv))
+        n_major = np.bincount(inverse, weights=wood * L.is_major(lab[ctx]), minlength=len(Xv))
+        valid = np.flatnonzero(n_wood > 0)
+        yv = (n_major[valid] >= 0.5 * n_wood[valid]).astype(np.int8)
+        pick = _cap(rng, len(valid), rows_per_tree)
+        rows["branches"] = (Xv[valid[pick]], yv[pick])
     return rows
 
 

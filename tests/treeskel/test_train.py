@@ -89,3 +89,21 @@ def test_cli_if_missing_and_bad_arguments(trained, capsys):
         args.func(args)
     with pytest.raises(ParameterError, match="evaluation"):
         train(d / "x", n_trees=3, seed=400, params=TINY)
+
+
+def test_train_from_labelled_cloud(tmp_path):
+    from treeskel import io
+    from treeskel.train import synthetic_tree
+
+    cloud, truth = synthetic_tree(5, points=(20000, 20000))
+    io.write(cloud, tmp_path / "mine.ply", fields={"label": truth})
+    res = train(tmp_path / "m", from_clouds=[tmp_path / "mine.ply"], **{**KW, "n_trees": 1})
+    meta = json.loads((tmp_path / "m" / "branches.json").read_text())
+    assert meta["training"]["source"] == "user" and "-user1-" in res["branches"].version
+    # a role the cloud cannot teach comes from synthetic trees and says so
+    for role in modelstore.ROLES:
+        src = json.loads((tmp_path / "m" / f"{role}.json").read_text())["training"]["source"]
+        assert src in ("user", "synthetic")
+    io.write(cloud, tmp_path / "nolabel.ply")
+    with pytest.raises(ParameterError, match="label"):
+        train(tmp_path / "m2", from_clouds=[tmp_path / "nolabel.ply"], **KW)
