@@ -134,9 +134,9 @@ def test_cut_is_at_the_collar_in_the_input_frame():
     inv = np.linalg.inv(transform)
     junction_input = inv[:3, :3] @ b.pos[junction] + inv[:3, 3]
     r_parent = b.nodes[junction].radius
-    # the cut is where the sprout's axis is 3 cm (the collar offset) outside the scaffold's bark
+    # the cut is 3 cm (the collar offset) along the sprout beyond where it leaves the scaffold's bark
     angle = np.radians(88 - 30)
-    expected = junction_input + (inv[:3, :3] @ unit_direction(88, 0)) * ((r_parent + 0.03) / np.sin(angle))
+    expected = junction_input + (inv[:3, :3] @ unit_direction(88, 0)) * (r_parent / np.sin(angle) + 0.03)
     assert np.linalg.norm(np.array(c.cut_xyz) - expected) < 0.01
     assert sorted(c.removed_nodes) == sorted(sprout)
     assert abs(c.diameter_at_cut - 0.024) < 0.002

@@ -185,11 +185,11 @@ class Context:
     def cut(self, lat: Lateral, collar_offset: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Cut point and direction (levelled frame) and the diameter there.
 
-        The cut is the first point along the branch that is ``collar_offset`` outside the parent's
-        bark (distance to the parent's centre line above the parent's radius plus the offset), so a
-        junction node placed a little off the true fork does not move the cut into the parent's
-        wood. Without such a point (a lost parent line), the branch is taken to leave the bark
-        ``r_parent / sin(junction angle)`` from the junction.
+        The cut is ``collar_offset`` along the branch beyond where it leaves the parent's bark (its
+        distance to the parent's centre line exceeds the parent's radius), so a junction node placed
+        a little off the true fork does not move the cut into the parent's wood. Without such a
+        point (a lost parent line), the branch is taken to leave the bark ``r_parent / sin(junction
+        angle)`` from the junction.
         """
         t = self.topo
         nodes = lat.axis_nodes
@@ -261,14 +261,16 @@ class Context:
         k_min = int(np.argmin(np.where(behind, qd, np.inf)))
         if qd[k_min] > qr[k_min]:
             return None  # the branch's line never enters the parent's wood
-        ahead = np.flatnonzero((np.arange(len(v)) > k_min) & (qd >= qr + collar_offset))
+        ahead = np.flatnonzero((np.arange(len(v)) > k_min) & (qd >= qr))
         if len(ahead) == 0:
             return None
-        p = q[ahead[0]]
+        # the collar: a few cm further along the branch from where it leaves the parent's bark
+        v_cut = v[ahead[0]] + collar_offset
+        p = origin + v_cut * d
         # diameter from the branch's nodes clear of the bark, nearest the cut along the line
         proj = (t.pos[path_nodes[first:]] - origin) @ d
         order = np.argsort(proj, kind="stable")
-        diameter = float(2 * np.interp(v[ahead[0]], proj[order], self.radius[path_nodes[first:]][order]))
+        diameter = float(2 * np.interp(v_cut, proj[order], self.radius[path_nodes[first:]][order]))
         return p, d, diameter
 
     def _exit_distance(self, lat: Lateral, collar_offset: float, step: float = 0.005) -> float:
@@ -297,8 +299,8 @@ class Context:
         dist = np.linalg.norm(q[:, None, :] - near, axis=2)
         k = np.argmin(dist, axis=1)
         r_here = (ra[k] + tt[np.arange(len(q)), k] * (rb[k] - ra[k]))
-        out = np.flatnonzero(dist[np.arange(len(q)), k] >= r_here + collar_offset)
-        return float(s[out[0]]) if len(out) else fallback
+        out = np.flatnonzero(dist[np.arange(len(q)), k] >= r_here)
+        return float(s[out[0]]) + collar_offset if len(out) else fallback
 
     def to_input(self, p: np.ndarray, direction: np.ndarray) -> tuple[tuple, tuple]:
         """Levelled-frame point and direction back to the input frame."""
