@@ -130,6 +130,11 @@ class TrunkParams(BaseModel):
         description="The stem ends at the first slice where the points in that shell outnumber the trunk points by this "
         "factor (scaffolds leave there).",
     )
+    top_fork_share: float = Field(
+        0.25, ge=0, le=0.5,
+        description="Where the piece of stem above the last trunk slice divides into scaffolds each carrying at least "
+        "this share of it (within 0.5 m), that piece is trunk and each scaffold a leading branch (0: off).",
+    )
     refine_nodes: bool = Field(
         True,
         description="Root the graph at the stem foot, give each leading branch a trunk node at the height where its axis "
