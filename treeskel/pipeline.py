@@ -9,6 +9,7 @@ is how the benchmarks measure stages 7-10 alone on perfectly preprocessed synthe
 
 from __future__ import annotations
 
+import dataclasses
 import resource
 import time
 from collections.abc import Callable
@@ -196,8 +197,12 @@ def skeletonise(
     sub_points = np.bincount(node_of_sub[in_graph], minlength=len(centres)).astype(float)
     lead = find_leading_branches(
         tree.parent, tree.reached, n_trunk, centres, sub_points, tree.adjacency, params.graph.merge_small_leading,
-        min_length=params.graph.min_spur_length,
+        min_length=params.graph.min_spur_length, split_share=params.trunk.top_fork_share,
     )
+    if lead.stem_top >= 0:
+        # The stem continues above its last tube slice up to where it divides: junctions may sit up there.
+        cyl = trunk.cylinder
+        trunk = dataclasses.replace(trunk, top=max(trunk.top, float((centres[lead.stem_top] - cyl.point) @ cyl.axis)))
     stub = lead.trunk_stub >= 0
     sub_labels[trunk.mask] = L.TRUNK
     node_code = np.where(lead.branch_of_node > 0, L.LEADING_BASE + lead.branch_of_node, L.UNASSIGNED).astype(np.int32)

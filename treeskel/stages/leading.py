@@ -31,12 +31,15 @@ class LeadingBranches:
         Base node of leading branch k at index k - 1.
     trunk_stub : ndarray of shape (n_nodes,), int64
         For nodes of stubs folded into the trunk, the trunk node they join; -1 elsewhere.
+    stem_top : int
+        Where the stem was found to divide into scaffolds above its top slice, that fork node; else -1.
     """
 
     parent: np.ndarray
     branch_of_node: np.ndarray
     base_nodes: np.ndarray
     trunk_stub: np.ndarray
+    stem_top: int = -1
 
 
 def _reroot(parent: np.ndarray, new_root: int, attach_to: int) -> None:
@@ -84,6 +87,8 @@ def find_leading_branches(
     adjacency: Adjacency,
     merge_small: float = 0.15,
     min_length: float = 0.0,
+    split_share: float = 0.0,
+    split_reach: float = 0.5,
 ) -> LeadingBranches:
     """Split the node tree into leading branches.
 
@@ -103,6 +108,11 @@ def find_leading_branches(
     min_length : float
         A subtree reaching less than this from its base is bark of the trunk (or the stub of a scaffold
         base inside the trunk tube), not a branch: its nodes are folded into the trunk node it hangs from.
+    split_share, split_reach : float
+        Where the stem ends by dividing into scaffolds: a subtree on the top trunk node whose first fork,
+        within ``split_reach`` m, has two or more children each carrying at least ``split_share`` of it is
+        the end of the stem, not one branch: the nodes up to that fork become trunk and each child
+        starts its own leading branch (0: off).
 
     Returns
     -------
@@ -159,8 +169,12 @@ def find_leading_branches(
             size[b] = 0
             top[members] = target_top
 
-    top = label_subtrees()
     trunk_stub = np.full(n, -1, np.int64)
+    stem_top = -1
+    if split_share > 0:
+        stem_top = _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, split_share, split_reach)
+        branch &= trunk_stub < 0
+    top = label_subtrees()
     if min_length > 0 and branch.any():
         members = np.nonzero(branch)[0]
         reach = np.zeros(n)
@@ -181,4 +195,41 @@ def find_leading_branches(
     k_of_base[bases] = np.arange(1, len(bases) + 1)
     branch_of_node = np.zeros(n, np.int64)
     branch_of_node[branch] = k_of_base[top[branch]]
-    return LeadingBranches(parent=parent, branch_of_node=branch_of_node, base_nodes=bases, trunk_stub=trunk_stub)
+    return LeadingBranches(
+        parent=parent, branch_of_node=branch_of_node, base_nodes=bases, trunk_stub=trunk_stub, stem_top=stem_top
+    )
+
+
+def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, share, reach) -> int:
+    """Turn the stem's last piece into trunk where it divides into scaffolds (in place); returns the fork node or -1."""
+    n = len(parent)
+    kids = [[] for _ in range(n)]
+    for c in np.nonzero(branch & (parent >= 0))[0]:
+        kids[parent[c]].append(int(c))
+    weight = node_points.astype(float).copy()
+    for v in depth_order(parent, branch)[::-1]:
+        if parent[v] >= n_trunk:
+            weight[parent[v]] += weight[v]
+    carrying = [s for s in range(n_trunk) if kids[s]]
+    if not carrying:
+        return -1
+    top_slice = max(carrying)
+    best = -1
+    for b in kids[top_slice]:
+        chain, cur, length = [b], b, 0.0
+        while len(kids[cur]) == 1 and length < reach:
+            nxt = kids[cur][0]
+            length += float(np.linalg.norm(centres[nxt] - centres[cur]))
+            cur = nxt
+            chain.append(cur)
+        if len(kids[cur]) < 2 or length > reach:
+            continue
+        big = [c for c in kids[cur] if weight[c] >= share * weight[cur]]
+        if len(big) < 2:
+            continue
+        for node in chain:
+            trunk_stub[node] = top_slice
+        for c in kids[cur]:
+            parent[c] = top_slice
+        best = cur
+    return best
