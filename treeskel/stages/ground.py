@@ -96,8 +96,9 @@ def _low_candidates(xyz: np.ndarray, params: GroundParams) -> tuple[np.ndarray, 
 def _fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane: unit normal with positive z and offset d (n . x + d = 0)."""
     centre = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
-    normal = vt[2] if vt[2, 2] >= 0 else -vt[2]
+    rel = points - centre
+    _, vec = np.linalg.eigh(rel.T @ rel)  # 3x3 scatter matrix: cheaper than an SVD of all points
+    normal = vec[:, 0] if vec[2, 0] >= 0 else -vec[:, 0]
     return normal, -float(normal @ centre)
 
 
