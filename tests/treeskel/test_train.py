@@ -107,3 +107,21 @@ def test_train_from_labelled_cloud(tmp_path):
     io.write(cloud, tmp_path / "nolabel.ply")
     with pytest.raises(ParameterError, match="label"):
         train(tmp_path / "m2", from_clouds=[tmp_path / "nolabel.ply"], **KW)
+
+
+def test_cli_if_missing_retrains_outdated(trained, tmp_path):
+    from treeskel.cli.train import _unusable
+
+    d, _ = trained
+    assert _unusable(d) is None
+    old = tmp_path / "old"
+    old.mkdir()
+    for f in d.iterdir():
+        (old / f.name).write_bytes(f.read_bytes())
+    meta = json.loads((old / "branches.json").read_text())
+    meta["feature_names"] = ["something_else"]
+    (old / "branches.json").write_text(json.dumps(meta))
+    assert "other features" in _unusable(old)
+    meta["format_version"] = 0
+    (old / "branches.json").write_text(json.dumps(meta))
+    assert "format" in _unusable(old)

@@ -39,12 +39,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--out", type=Path, help="model directory (default: $TREESKEL_MODEL_DIR or ~/.local/share/treeskel/models)")
-    p.add_argument("--if-missing", action="store_true", help="do nothing when the directory already holds all three models")
+    p.add_argument(
+        "--if-missing", action="store_true",
+        help="do nothing when the directory already holds three usable models (retrain damaged or outdated ones)",
+    )
     p.add_argument("--trees", type=int, default=DEFAULT_TREES, help=f"synthetic training trees (default: {DEFAULT_TREES})")
     p.add_argument("--seed", type=int, default=0, help="seed of the forests and the training trees (default: 0)")
     p.add_argument("--from-clouds", nargs="+", type=Path, metavar="CLOUD", help="labelled PLY/LAS/LAZ clouds to train on")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
+
+
+def _unusable(directory: Path) -> str | None:
+    """Why the models in ``directory`` cannot serve this treeskel, or None when they can."""
+    from treeskel.errors import ModelError
+    from treeskel.stages import colour_noise, features, ground_filter
+
+    try:
+        ms = modelstore.load(directory)
+    except ModelError as err:
+        return str(err)
+    expected = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
+                "branches": features.FEATURE_NAMES}  # fmt: skip
+    for role in modelstore.ROLES:
+        if tuple(getattr(ms, role).feature_names) != tuple(expected[role]):
+            return f"the {role} model was trained on other features"
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -56,9 +76,12 @@ def run(args: argparse.Namespace) -> int:
     if args.seed < 0:
         raise ParameterError(f"--seed must be >= 0, got {args.seed}")
     if args.if_missing and modelstore.exists(out):
-        if not args.quiet:
-            print(f"models already present in {out}")
-        return 0
+        problem = _unusable(out)
+        if problem is None:
+            if not args.quiet:
+                print(f"models already present in {out}")
+            return 0
+        print(f"retraining: the models in {out} cannot be used ({problem})", file=sys.stderr)
     for path in args.from_clouds or ():
         if not path.is_file():
             raise ParameterError(f"{path}: no such file")
