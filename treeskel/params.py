@@ -131,9 +131,10 @@ class TrunkParams(BaseModel):
         "factor (scaffolds leave there).",
     )
     top_fork_share: float = Field(
-        0.25, ge=0, le=0.5,
-        description="Where the piece of stem above the last trunk slice divides into scaffolds each carrying at least "
-        "this share of it (within 0.5 m), that piece is trunk and each scaffold a leading branch (0: off).",
+        0.15, ge=0, le=0.5,
+        description="Where a piece of stem above the last trunk slice (inside the extended tube, within 0.5 m) divides "
+        "into branches each carrying at least this share of it, that piece is trunk and each branch a leading branch "
+        "(0: off).",
     )
     refine_nodes: bool = Field(
         True,
