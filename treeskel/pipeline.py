@@ -198,6 +198,7 @@ def skeletonise(
     lead = find_leading_branches(
         tree.parent, tree.reached, n_trunk, centres, sub_points, tree.adjacency, params.graph.merge_small_leading,
         min_length=params.graph.min_spur_length, split_share=params.trunk.top_fork_share,
+        in_stem=_in_stem(trunk, centres, params.trunk.inlier_distance),
     )
     if lead.stem_top >= 0:
         # The stem continues above its last tube slice up to where it divides: junctions may sit up there.
@@ -246,6 +247,15 @@ def skeletonise(
         peak_memory_bytes=peak_rss_bytes(),
     )
     return Result(graph=graph, labels=labels.astype(np.int32), report=report)
+
+
+def _in_stem(trunk, centres: np.ndarray, tolerance: float) -> np.ndarray:
+    """Nodes inside the trunk's tube extended upwards from its top slice along the cylinder axis."""
+    axis = trunk.cylinder.axis
+    rel = centres - trunk.centres[-1]
+    along = rel @ axis
+    radial = np.linalg.norm(rel - np.outer(along, axis), axis=1)
+    return (radial <= trunk.cylinder.radius + tolerance) & (along > -trunk.cylinder.radius)
 
 
 def _fallback_cylinder(pts: np.ndarray) -> Cylinder | None:

@@ -89,6 +89,7 @@ def find_leading_branches(
     min_length: float = 0.0,
     split_share: float = 0.0,
     split_reach: float = 0.5,
+    in_stem: np.ndarray | None = None,
 ) -> LeadingBranches:
     """Split the node tree into leading branches.
 
@@ -113,6 +114,8 @@ def find_leading_branches(
         within ``split_reach`` m, has two or more children each carrying at least ``split_share`` of it is
         the end of the stem, not one branch: the nodes up to that fork become trunk and each child
         starts its own leading branch (0: off).
+    in_stem : ndarray of shape (n_nodes,), bool, optional
+        Nodes inside the stem's tube extended above the top slice (the chain must stay inside it).
 
     Returns
     -------
@@ -172,7 +175,10 @@ def find_leading_branches(
     trunk_stub = np.full(n, -1, np.int64)
     stem_top = -1
     if split_share > 0:
-        stem_top = _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, split_share, split_reach)
+        stem_top = _split_top_fork(
+            parent, branch, n_trunk, centres, node_points, trunk_stub, split_share, split_reach,
+            np.ones(n, bool) if in_stem is None else in_stem,
+        )
         branch &= trunk_stub < 0
     top = label_subtrees()
     if min_length > 0 and branch.any():
@@ -200,36 +206,50 @@ def find_leading_branches(
     )
 
 
-def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, share, reach) -> int:
-    """Turn the stem's last piece into trunk where it divides into scaffolds (in place); returns the fork node or -1."""
+def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, share, reach, in_stem) -> int:
+    """Turn the stem's last pieces into trunk where they divide into scaffolds (in place).
+
+    From the top trunk slice, a chain of single nodes that stays inside the stem's tube (``in_stem``)
+    and ends in a fork whose children each carry at least ``share`` of it is stem: its nodes become
+    trunk and the fork's children hang from the top slice. Repeated, so a stem that sheds its
+    scaffolds one by one above the last slice is followed to its end. Returns the highest such fork or -1.
+    """
     n = len(parent)
-    kids = [[] for _ in range(n)]
-    for c in np.nonzero(branch & (parent >= 0))[0]:
-        kids[parent[c]].append(int(c))
-    weight = node_points.astype(float).copy()
-    for v in depth_order(parent, branch)[::-1]:
-        if parent[v] >= n_trunk:
-            weight[parent[v]] += weight[v]
-    carrying = [s for s in range(n_trunk) if kids[s]]
-    if not carrying:
-        return -1
-    top_slice = max(carrying)
     best = -1
-    for b in kids[top_slice]:
-        chain, cur, length = [b], b, 0.0
-        while len(kids[cur]) == 1 and length < reach:
-            nxt = kids[cur][0]
-            length += float(np.linalg.norm(centres[nxt] - centres[cur]))
-            cur = nxt
-            chain.append(cur)
-        if len(kids[cur]) < 2 or length > reach:
-            continue
-        big = [c for c in kids[cur] if weight[c] >= share * weight[cur]]
-        if len(big) < 2:
-            continue
-        for node in chain:
-            trunk_stub[node] = top_slice
-        for c in kids[cur]:
-            parent[c] = top_slice
-        best = cur
+    for _ in range(32):
+        members = branch & (trunk_stub < 0)
+        kids = [[] for _ in range(n)]
+        for c in np.nonzero(members & (parent >= 0))[0]:
+            kids[parent[c]].append(int(c))
+        weight = node_points.astype(float).copy()
+        for v in depth_order(parent, members)[::-1]:
+            if parent[v] >= n_trunk:
+                weight[parent[v]] += weight[v]
+        carrying = [s for s in range(n_trunk) if kids[s]]
+        if not carrying:
+            return best
+        top_slice = max(carrying)
+        changed = False
+        for b in kids[top_slice]:
+            if not in_stem[b]:
+                continue
+            chain, cur, length = [b], b, 0.0
+            while len(kids[cur]) == 1 and length < reach and in_stem[kids[cur][0]]:
+                nxt = kids[cur][0]
+                length += float(np.linalg.norm(centres[nxt] - centres[cur]))
+                cur = nxt
+                chain.append(cur)
+            if len(kids[cur]) < 2:
+                continue
+            big = [c for c in kids[cur] if weight[c] >= share * weight[cur]]
+            if len(big) < 2:
+                continue
+            for node in chain:
+                trunk_stub[node] = top_slice
+            for c in kids[cur]:
+                parent[c] = top_slice
+            best = cur
+            changed = True
+        if not changed:
+            return best
     return best
