@@ -63,8 +63,8 @@ def test_bad_params_file(tmp_path, capsys):
 
 
 def test_missing_model_directory(tmp_path, capsys):
-    from treeskel.synth import SynthParams, make_tree
     from treeskel import io
+    from treeskel.synth import SynthParams, make_tree
 
     cloud = make_tree(SynthParams(seed=1003, n_points=10_000)).cloud
     path = tmp_path / "t.ply"
@@ -82,8 +82,8 @@ def test_set_values_are_json_or_text():
 @pytest.mark.slow
 @pytest.mark.skipif(not modelstore.exists(), reason="no default models (run `treeskel train`)")
 def test_a_run_writes_the_result_files(tmp_path):
-    from treeskel.synth import SynthParams, make_tree
     from treeskel import io
+    from treeskel.synth import SynthParams, make_tree
 
     cloud = make_tree(SynthParams(seed=1004, n_points=40_000)).cloud
     path = tmp_path / "t.laz"

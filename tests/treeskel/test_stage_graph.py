@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
 
-from tests.treeskel._trees import tube
 from treeskel.params import GraphParams
 from treeskel.stages.graph import build_tree, min_distance_pairs
 

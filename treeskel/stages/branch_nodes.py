@@ -120,10 +120,12 @@ def contract(xyz: np.ndarray, radius: float, iterations: int) -> np.ndarray:
     Examples
     --------
     >>> import numpy as np
-    >>> a = np.linspace(0, 2 * np.pi, 400, endpoint=False)
-    >>> ring = np.column_stack([0.05 * np.cos(a), 0.05 * np.sin(a), np.zeros(400)])
-    >>> bool(np.abs(contract(ring, 0.1, 3)).max() < 0.02)
-    True
+    >>> rng = np.random.default_rng(0)
+    >>> a, z = rng.uniform(0, 2 * np.pi, 8000), rng.uniform(0, 1, 8000)
+    >>> bark = np.column_stack([0.05 * np.cos(a), 0.05 * np.sin(a), z])   # a branch of 5 cm radius
+    >>> moved = contract(bark, 0.1, 3)
+    >>> bool(np.median(np.hypot(moved[:, 0], moved[:, 1])) < 0.02), bool(moved[:, 2].max() > 0.97)
+    (True, True)
     """
     if radius <= 0 or iterations <= 0 or len(xyz) == 0:
         return xyz
@@ -168,7 +170,7 @@ def _split(xyz: np.ndarray, labels: np.ndarray, voxel: float) -> np.ndarray:
     return np.unique(pieces, return_inverse=True)[1].astype(np.int64)
 
 
-def cluster_branches(xyz: np.ndarray, params: NodeParams = NodeParams(), seed: int = 0) -> BranchClusters:
+def cluster_branches(xyz: np.ndarray, params: NodeParams | None = None, seed: int = 0) -> BranchClusters:
     """Cluster branch points into branch nodes.
 
     Parameters
@@ -190,6 +192,7 @@ def cluster_branches(xyz: np.ndarray, params: NodeParams = NodeParams(), seed: i
     >>> cluster_branches(pts).n_clusters   # 100 voxels of 1 cm -> 2 clusters
     2
     """
+    params = params or NodeParams()
     n = len(xyz)
     if n == 0:
         return BranchClusters(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))

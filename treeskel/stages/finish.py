@@ -284,7 +284,7 @@ def _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_length) -> None:
         fork = int(parent[chain[-1]])
         if fork >= 0 and not is_trunk[fork] and length < min_length:
             spurs.append((length, chain, fork))
-    for length, chain, fork in sorted(spurs, key=lambda s: (s[0], s[1][0])):
+    for _length, chain, fork in sorted(spurs, key=lambda s: (s[0], s[1][0])):
         if n_children[fork] < 2:
             continue
         for node in chain:

@@ -155,7 +155,7 @@ def build_tree(
     node: np.ndarray,
     centres: np.ndarray,
     n_trunk: int,
-    params: GraphParams = GraphParams(),
+    params: GraphParams | None = None,
 ) -> NodeTree:
     """Rooted tree over trunk and branch nodes.
 
@@ -185,6 +185,7 @@ def build_tree(
     >>> build_tree(pts, node, centres, 1).parent.tolist()
     [-1, 0, 1]
     """
+    params = params or GraphParams()
     n_nodes = len(centres)
     adj = min_distance_pairs(xyz, node, params.max_gap)
     # Trunk nodes are chained separately; a trunk-trunk edge would let paths run up the trunk.

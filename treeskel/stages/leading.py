@@ -4,7 +4,11 @@ Every branch node whose parent is a trunk node starts a subtree; each subtree is
 A tiny subtree that touches a bigger leading branch is usually a piece of that branch which
 happened to reach the trunk first through a neighbouring cluster, so (``merge_small_leading``) it
 is re-hung from the nearest node of the bigger branch; a tiny subtree touching nothing else stays
-a leading branch of its own (the paper's "small trunk branches"). Ids are k = 1.. by size
+a leading branch of its own (the paper's "small trunk branches"), unless it reaches less than
+``min_length`` from its base: then it is bark of the trunk or the stub of a scaffold base inside the
+trunk tube, and its nodes are folded into the trunk. Where the stem goes on above its last tube
+slice and divides into scaffolds there, that piece of stem is trunk too (``split_share``), so the
+last scaffolds are leading branches of their own instead of one. Ids are k = 1.. by size
 (points), largest first, ties by azimuth of the base around the trunk.
 """
 

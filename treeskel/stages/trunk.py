@@ -208,7 +208,7 @@ def _track_stem(t, uv, t0, height, n_slices, r, params: TrunkParams) -> tuple[np
     return member, last
 
 
-def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams = TrunkParams()) -> Trunk | None:
+def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams | None = None) -> Trunk | None:
     """Trunk points and trunk nodes from the major-branch points and the trunk cylinder.
 
     Parameters
@@ -235,6 +235,7 @@ def find_trunk(xyz: np.ndarray, major: np.ndarray, cylinder, params: TrunkParams
     >>> trunk.n_slices
     10
     """
+    params = params or TrunkParams()
     cyl = as_cylinder(cylinder)
     m = len(xyz)
     if cyl is None or m == 0:
