@@ -31,6 +31,9 @@ from treeskel.stages.trunk import Cylinder, find_trunk
 
 Progress = Callable[[str, float], None]
 
+#: Below this many input points the result carries a warning that it is coarse.
+FEW_POINTS = 20_000
+
 #: Relative share of the skeleton stages in the progress left after the preprocessing.
 _STAGES = (("trunk", 0.1), ("branch_nodes", 0.45), ("graph", 0.35), ("leading_branches", 0.1))
 
@@ -158,9 +161,13 @@ def skeletonise(
 
     major = sub_labels == L.UNASSIGNED
     if not major.any():
+        got = ", ".join(f"{int(n)} {L.name(int(c))}" for c, n in zip(*np.unique(sub_labels, return_counts=True), strict=True))
         raise PipelineError(
-            "no woody tree points left after the ground, noise and branch filters: is this a single tree cloud?"
+            f"no woody tree points left after the ground, noise and branch filters ({len(sub_labels)} subsampled "
+            f"points: {got}): is this a single tree cloud?"
         )
+    if len(cloud) < FEW_POINTS:
+        warnings.append(f"only {len(cloud)} points: the skeleton of so sparse a cloud is coarse")
 
     # Stage 7: trunk.
     trunk = find_trunk(xyz, major, pre.cylinder, params.trunk)
