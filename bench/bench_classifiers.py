@@ -85,20 +85,21 @@ def part_accuracy(models, seeds: list[int], params: PipelineParams) -> None:
             print(f"| {k} | {np.mean(vals):.2f} ({np.min(vals):.2f}) | {PAPER.get(k, '-')} | {TARGET.get(k, '-')} |")
 
 
-def part_forest(seeds: list[int], train_trees: int, params: PipelineParams) -> None:
+def part_forest(seeds: list[int], train_trees: int, params: PipelineParams, rows_per_tree: int = 4000) -> None:
     from sklearn.ensemble import RandomForestClassifier
 
     def rows_of(tree_seeds):
         X, y = [], []
         for s in tree_seeds:
             cloud, truth = synthetic_tree(s)
-            r = training_rows(cloud, truth, params, s, 20_000).get("branches")
+            r = training_rows(cloud, truth, params, s, rows_per_tree).get("branches")
             if r is not None:
                 X.append(r[0])
                 y.append(r[1])
         return np.concatenate(X), np.concatenate(y)
 
     Xtr, ytr = rows_of(range(train_trees))
+    rows_per_tree = 10**9  # every held-out row
     Xte, yte = rows_of(seeds)
     big = np.tile(Xte, (max(1, 1_000_000 // len(Xte)) + 1, 1))[:1_000_000]
     print(f"\nforest trade-off: {len(ytr)} training rows, {len(yte)} held-out rows")

@@ -57,7 +57,11 @@ class ColourNoiseParams(BaseModel):
 class OutlierParams(BaseModel):
     model_config = _FROZEN
     sor_neighbours: int = Field(16, ge=2, le=200, description="Statistical outlier removal: neighbours considered.")
-    sor_std_ratio: float = Field(3.0, gt=0, le=20, description="SOR: points beyond mean + ratio * std are removed.")
+    sor_std_ratio: float = Field(
+        5.0, gt=0, le=20,
+        description="SOR: points beyond mean + ratio * std are removed (the paper names no value; 3 also cuts the tips of "
+        "thin twigs on clean clouds, isolated outliers lie far beyond 5).",
+    )
     component_gap: float = Field(0.03, gt=0, le=1, description="Points closer than this are connected, m.")
     min_component_points: int = Field(200, ge=1, description="Components smaller than this, not touching the trunk, are removed.")
     adaptive_gap_factor: float = Field(

@@ -37,7 +37,7 @@ def test_contract_and_accuracy(models, tree):
     assert set(np.unique(pre.labels)) <= {L.GROUND, L.NOISE, L.MINOR, L.UNASSIGNED}
     assert np.allclose(pre.xyz, cloud.xyz[pre.sample_index] @ pre.transform[:3, :3].T + pre.transform[:3, 3])
     assert [s for s, _ in pre.timings] == [s for s, _ in calls]
-    assert all(b > a for (_, a), (_, b) in zip(calls, calls[1:]))
+    assert all(b > a for (_, a), (_, b) in zip(calls, calls[1:], strict=False))
     assert pre.cylinder is not None and 0.05 < pre.cylinder.radius < 0.2
     t = truth[pre.sample_index]
     ground_oa = np.mean((t == L.GROUND) == (pre.labels == L.GROUND))

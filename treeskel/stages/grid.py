@@ -24,7 +24,6 @@ import numba as nb
 import numpy as np
 
 
-
 @nb.njit(cache=True, inline="always")
 def _slot(key, bits):
     return np.int64((np.uint64(key) * np.uint64(11400714819323198485)) >> np.uint64(64 - bits))
