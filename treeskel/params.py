@@ -140,6 +140,11 @@ class TrunkParams(BaseModel):
         "into branches each carrying at least this share of it, that piece is trunk and each branch a leading branch "
         "(0: off).",
     )
+    top_fork_reach: float = Field(
+        0.3, gt=0, le=2,
+        description="How far above the last trunk slice the stem is followed to where it divides, m (the synthetic "
+        "trees spread their scaffold junctions over 20-45 cm; 0.5 m already split a scaffold's own first fork).",
+    )
     refine_nodes: bool = Field(
         True,
         description="Root the graph at the stem foot, give each leading branch a trunk node at the height where its axis "
