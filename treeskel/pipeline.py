@@ -205,7 +205,8 @@ def skeletonise(
     lead = find_leading_branches(
         tree.parent, tree.reached, n_trunk, centres, sub_points, tree.adjacency, params.graph.merge_small_leading,
         min_length=params.graph.min_spur_length, split_share=params.trunk.top_fork_share,
-        in_stem=_in_stem(trunk, centres, params.trunk.inlier_distance),
+        split_reach=params.trunk.top_fork_reach,
+        in_stem=_in_stem(trunk, centres, params.trunk.inlier_distance), stem_axis=trunk.cylinder.axis,
     )
     if lead.stem_top >= 0:
         # The stem continues above its last tube slice up to where it divides: junctions may sit up there.

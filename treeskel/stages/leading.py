@@ -92,8 +92,9 @@ def find_leading_branches(
     merge_small: float = 0.15,
     min_length: float = 0.0,
     split_share: float = 0.0,
-    split_reach: float = 0.5,
+    split_reach: float = 0.3,
     in_stem: np.ndarray | None = None,
+    stem_axis: np.ndarray | None = None,
 ) -> LeadingBranches:
     """Split the node tree into leading branches.
 
@@ -120,6 +121,8 @@ def find_leading_branches(
         starts its own leading branch (0: off).
     in_stem : ndarray of shape (n_nodes,), bool, optional
         Nodes inside the stem's tube extended above the top slice (the chain must stay inside it).
+    stem_axis : ndarray of shape (3,), optional
+        The trunk's direction: the chain must rise within 35 degrees of it.
 
     Returns
     -------
@@ -181,7 +184,7 @@ def find_leading_branches(
     if split_share > 0:
         stem_top = _split_top_fork(
             parent, branch, n_trunk, centres, node_points, trunk_stub, split_share, split_reach,
-            np.ones(n, bool) if in_stem is None else in_stem,
+            np.ones(n, bool) if in_stem is None else in_stem, stem_axis,
         )
         branch &= trunk_stub < 0
     top = label_subtrees()
@@ -210,7 +213,7 @@ def find_leading_branches(
     )
 
 
-def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, share, reach, in_stem) -> int:
+def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, share, reach, in_stem, axis=None) -> int:
     """Turn the stem's last pieces into trunk where they divide into scaffolds (in place).
 
     From the top trunk slice, a chain of single nodes that stays inside the stem's tube (``in_stem``)
@@ -237,21 +240,24 @@ def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, s
         for b in kids[top_slice]:
             if not in_stem[b]:
                 continue
+            # Follow the heaviest child up the stem; small side children (stubs, misclassified twigs)
+            # do not end the walk.
             chain, cur, length = [b], b, 0.0
-            while len(kids[cur]) == 1 and length < reach and in_stem[kids[cur][0]]:
-                nxt = kids[cur][0]
-                length += float(np.linalg.norm(centres[nxt] - centres[cur]))
-                cur = nxt
+            while True:
+                big = [c for c in kids[cur] if weight[c] >= share * weight[cur]]
+                if len(big) != 1 or length >= reach or not in_stem[big[0]]:
+                    break
+                length += float(np.linalg.norm(centres[big[0]] - centres[cur]))
+                cur = big[0]
                 chain.append(cur)
-            if len(kids[cur]) < 2:
+            if len(big) < 2 or length > reach:
                 continue
-            big = [c for c in kids[cur] if weight[c] >= share * weight[cur]]
-            if len(big) < 2:
-                continue
+            in_chain = set(chain)
             for node in chain:
                 trunk_stub[node] = top_slice
-            for c in kids[cur]:
-                parent[c] = top_slice
+                for c in kids[node]:
+                    if c not in in_chain:
+                        parent[c] = top_slice
             best = cur
             changed = True
         if not changed:
