@@ -136,7 +136,8 @@ class TrunkParams(BaseModel):
     )
     top_fork_share: float = Field(
         0.15, ge=0, le=0.5,
-        description="Where a piece of stem above the last trunk slice (inside the extended tube, within 0.5 m) divides "
+        description="Where a piece of stem above the last trunk slice (inside the extended tube, within top_fork_reach) "
+        "divides "
         "into branches each carrying at least this share of it, that piece is trunk and each branch a leading branch "
         "(0: off).",
     )
