@@ -81,3 +81,21 @@ def perfect_pre(levelled: np.ndarray, transform=None, cylinder=((0, 0, 0.5), (0,
         labels=np.full(n, L.UNASSIGNED, np.int32),
         cylinder=cylinder,
     )
+
+
+def default_models_problem() -> str | None:
+    """Why the installed default models cannot run the pipeline (missing, stale), or None when they can."""
+    from treeskel import modelstore, preprocess
+    from treeskel.cloud import Cloud
+    from treeskel.errors import ModelError, TreeskelError
+
+    if not modelstore.exists():
+        return "no default models (run `treeskel train`)"
+    try:
+        # The model checks come first; a 3-point cloud fails later, cheaply, if the models are fine.
+        preprocess.run(Cloud(np.zeros((3, 3))), models=modelstore.load_default())
+    except ModelError as err:
+        return f"default models unusable: {err}"
+    except (TreeskelError, ValueError):
+        pass
+    return None

@@ -6,8 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from treeskel import modelstore
+from tests.treeskel._trees import default_models_problem
 from treeskel.cli.process import parse_set
+
+MODELS_PROBLEM = default_models_problem()
 
 
 def _cli(*args, cwd=None):
@@ -80,7 +82,7 @@ def test_set_values_are_json_or_text():
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not modelstore.exists(), reason="no default models (run `treeskel train`)")
+@pytest.mark.skipif(MODELS_PROBLEM is not None, reason=str(MODELS_PROBLEM))
 def test_a_run_writes_the_result_files(tmp_path):
     from treeskel import io
     from treeskel.synth import SynthParams, make_tree

@@ -6,9 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from tests.treeskel._trees import hand_tree, perfect_pre
+from tests.treeskel._trees import default_models_problem, hand_tree, perfect_pre
 from treeskel import labels as L
-from treeskel import modelstore
 from treeskel.cloud import Cloud
 from treeskel.errors import PipelineError
 from treeskel.evaluate import evaluate
@@ -16,6 +15,8 @@ from treeskel.oracle import oracle_preprocess
 from treeskel.params import PipelineParams
 from treeskel.pipeline import run, skeletonise
 from treeskel.synth import SynthParams, make_tree
+
+MODELS_PROBLEM = default_models_problem()
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +56,7 @@ def test_improvements_beat_the_paper_setting(small_tree):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not modelstore.exists(), reason="no default models (run `treeskel train`)")
+@pytest.mark.skipif(MODELS_PROBLEM is not None, reason=str(MODELS_PROBLEM))
 def test_full_pipeline_with_default_models(small_tree):
     calls = []
     result = run(small_tree.cloud, progress=lambda s, f: calls.append((s, f)))
@@ -70,7 +71,7 @@ def test_full_pipeline_with_default_models(small_tree):
     assert result.report.models and all(m.version for m in result.report.models)
 
 
-@pytest.mark.skipif(not modelstore.exists(), reason="no default models (run `treeskel train`)")
+@pytest.mark.skipif(MODELS_PROBLEM is not None, reason=str(MODELS_PROBLEM))
 def test_cloud_without_colour_is_a_warning_not_a_failure(small_tree):
     grey = Cloud(small_tree.cloud.xyz)
     result = run(grey)
