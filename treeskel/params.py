@@ -86,6 +86,11 @@ class BranchClassifierParams(BaseModel):
         (0.0, 0.01, 0.02, 0.0375),
         description="Voxel edge each radius is evaluated on, m (0: the subsample itself); coarser levels keep large radii cheap.",
     )
+    normalise_counts: bool = Field(
+        True,
+        description="Neighbour counts relative to the cloud's own sampling density, so one model serves sparse and dense "
+        "clouds; False: raw counts as CloudCompare computes them (paper).",
+    )
     predict_voxel: float = Field(
         0.02, ge=0, le=0.2,
         description="Classify voxels of this edge (mean features; faster and on synthetic trees slightly more accurate) instead of points, m; 0: every point (paper).",

@@ -130,7 +130,7 @@ def run(
         models = load_default()
     _check_features(models.ground, ground_filter.FEATURE_NAMES)
     _check_features(models.colour_noise, colour_noise.FEATURE_NAMES)
-    _check_features(models.branches, features.FEATURE_NAMES)
+    _check_features(models.branches, features.feature_names(params.branches.normalise_counts))
     if len(cloud) < 3:
         raise PipelineError(f"the cloud has {len(cloud)} points; at least 3 are needed")
     timings: list[tuple[str, float]] = []
@@ -195,7 +195,7 @@ def run(
     finished("cylinder")
 
     bp = params.branches
-    X = features.compute(xyz[tree], bp.radii, bp.feature_grids, cylinder)
+    X = features.compute(xyz[tree], bp.radii, bp.feature_grids, cylinder, normalise_counts=bp.normalise_counts)
     finished("features")
 
     major = branch_classifier.classify(models.branches.estimator, X, xyz[tree], bp.predict_voxel)

@@ -4,7 +4,9 @@ Default models are trained on synthetic trees (:func:`treeskel.synth.make_tree`)
 ``seed * n_trees + i`` for ``i < n_trees``, which must stay below :data:`FIRST_EVALUATION_SEED`
 (1000): synthetic seeds from 1000 on are reserved for evaluation and benchmarks, so no benchmark
 tree is ever a training tree. Every training tree draws its own tilt (0-10 deg), hole rate
-(0.05-0.5), point count, and whether it has colour and ground, from the training seed.
+(0.05-0.5), point count (80 k - 1.2 M, log-uniform: the features count neighbours, so the forest
+must see sparse clouds and clouds that saturate the 5 mm spacing), and whether it has colour and
+ground, from the training seed.
 
 Users can train on their own clouds instead: PLY/LAS files with a per-point ``label`` field holding
 the codes of :mod:`treeskel.labels` (0 ground, 1 noise, 2 trunk, 3 minor, 10+k leading branch k).
@@ -32,7 +34,7 @@ FIRST_EVALUATION_SEED = 1000
 DEFAULT_TREES = 12
 
 
-def synthetic_tree(seed: int, points: tuple[int, int] = (150_000, 450_000)):
+def synthetic_tree(seed: int, points: tuple[int, int] = (80_000, 1_200_000)):
     """The synthetic training (or evaluation) tree of ``seed``, with conditions drawn from the seed.
 
     Returns ``(cloud, labels)``.
@@ -43,7 +45,8 @@ def synthetic_tree(seed: int, points: tuple[int, int] = (150_000, 450_000)):
     rng = np.random.default_rng(10_000 + seed)
     sp = SynthParams(
         seed=seed,
-        n_points=int(rng.integers(points[0], points[1] + 1)),
+        # log-uniform: sparse clouds (above the 5 mm spacing) and saturated ones are both common
+        n_points=int(np.clip(np.exp(rng.uniform(np.log(points[0]), np.log(points[1]))), points[0], points[1])),
         tilt_deg=float(rng.uniform(0, 10)),
         hole_rate=float(rng.uniform(0.05, 0.5)),
         colour=bool(rng.random() < 0.5),
@@ -101,7 +104,10 @@ def training_rows(
         near = None if first is None else np.abs(first.distance(xyz[ctx])) <= params.trunk.inlier_distance
         ctx = ctx[outliers.remove_outliers(xyz[ctx], params.outliers, near).keep]
         cyl = fit_trunk(xyz[ctx], params.cylinder, seed=params.seed)
-        X = features.compute(xyz[ctx], params.branches.radii, params.branches.feature_grids, cyl)
+        X = features.compute(
+            xyz[ctx], params.branches.radii, params.branches.feature_grids, cyl,
+            normalise_counts=params.branches.normalise_counts,
+        )
         Xv, inverse = branch_classifier.voxel_rows(xyz[ctx], X, params.branches.predict_voxel)
         wood = L.is_tree(lab[ctx]).astype(np.float64)
         n_wood = np.bincount(inverse, weights=wood, minlength=len(Xv))
@@ -145,7 +151,7 @@ def train(
     from_clouds: Iterable[Path | str] | None = None,
     params: PipelineParams | None = None,
     rows_per_tree: int = 4_000,
-    tree_points: tuple[int, int] = (150_000, 450_000),
+    tree_points: tuple[int, int] = (80_000, 1_200_000),
     n_jobs: int = -1,
     progress: Callable[[str], None] | None = None,
 ) -> dict:
@@ -201,7 +207,7 @@ def train(
         say(f"rows from synthetic tree {s} ({len(cloud)} points)")
     result: dict = {}
     names = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
-             "branches": features.FEATURE_NAMES}  # fmt: skip
+             "branches": features.feature_names(params.branches.normalise_counts)}  # fmt: skip
     for role in ROLES:
         if not rows[role]:
             raise TreeskelError(f"no training rows for the {role} model (no tree had the classes it separates)")

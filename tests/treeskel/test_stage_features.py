@@ -76,3 +76,16 @@ def test_empty_and_deterministic():
     assert compute(np.zeros((0, 3))).shape == (0, 20)
     pts = np.random.default_rng(4).random((5000, 3))
     assert np.array_equal(compute(pts), compute(pts.copy()))
+
+
+def test_relative_counts_do_not_depend_on_density():
+    from treeskel.stages.features import feature_names
+
+    rng = np.random.default_rng(6)
+    med = []
+    for n in (20000, 80000):
+        plane = np.c_[rng.uniform(-1, 1, (n, 2)), np.zeros(n)]
+        f = compute(plane, normalise_counts=True)
+        med.append(np.median(f[np.abs(plane[:, :2]).max(axis=1) < 0.7, COL["neighbours_8"]]))
+    assert abs(med[1] / med[0] - 1) < 0.1
+    assert feature_names(True)[0] == "relative_neighbours_2" and feature_names(False) == FEATURE_NAMES

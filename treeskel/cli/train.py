@@ -53,6 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _unusable(directory: Path) -> str | None:
     """Why the models in ``directory`` cannot serve this treeskel, or None when they can."""
     from treeskel.errors import ModelError
+    from treeskel.params import PipelineParams
     from treeskel.stages import colour_noise, features, ground_filter
 
     try:
@@ -60,7 +61,7 @@ def _unusable(directory: Path) -> str | None:
     except ModelError as err:
         return str(err)
     expected = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
-                "branches": features.FEATURE_NAMES}  # fmt: skip
+                "branches": features.feature_names(PipelineParams().branches.normalise_counts)}  # fmt: skip
     for role in modelstore.ROLES:
         if tuple(getattr(ms, role).feature_names) != tuple(expected[role]):
             return f"the {role} model was trained on other features"

@@ -11,7 +11,9 @@ surface variation             l3 / (l1+l2+l3)
 normal change rate            l3 / (l1+l2+l3)  (CloudCompare's curvature of that name; the same
                               formula as surface variation, kept because the paper lists both)
 verticality                   1 - |n_z|, n the eigenvector of l3
-number of neighbours          points within r
+number of neighbours          points within r; by default divided by (r / spacing)^2, the
+                              cloud's own sampling density (``normalise_counts``), so sparse and
+                              dense clouds give the same values (raw counts: the paper's)
 cylinder distance             distance to the trunk cylinder's axis minus its radius (negative
                               inside), 0 for every point when no trunk was found
 ============================  ===========================================
@@ -52,7 +54,25 @@ FEATURE_NAMES = (
 )  # fmt: skip
 
 #: Bumped whenever a feature's definition changes: models trained on another version are refused.
-FEATURES_VERSION = 1
+FEATURES_VERSION = 2
+
+
+def feature_names(normalise_counts: bool = True) -> tuple[str, ...]:
+    """Column names of :func:`compute`; relative counts are named ``relative_neighbours_<r>``."""
+    if not normalise_counts:
+        return FEATURE_NAMES
+    return tuple(f"relative_{n}" if n.startswith("neighbours_") else n for n in FEATURE_NAMES)
+
+
+def count_scale(xyz: np.ndarray, k: int = 8) -> float:
+    """The cloud's sampling spacing: the median over its points of the mean distance to the k nearest."""
+    from treeskel.stages.grid import knn_mean_distance
+
+    if len(xyz) <= k:
+        return 1.0
+    d = knn_mean_distance(xyz, k)
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if len(d) else 1.0
 
 
 def moments_at(xyz: np.ndarray, radius: float, grid: float) -> tuple[np.ndarray, ...]:
@@ -91,6 +111,7 @@ def compute(
     grids: tuple[float, float, float, float] = (0.0, 0.01, 0.02, 0.0375),
     cylinder=None,
     progress=None,
+    normalise_counts: bool = False,
 ) -> np.ndarray:
     """The Table 1 feature matrix, shape (n, 20), float32, columns in :data:`FEATURE_NAMES` order.
 
@@ -106,11 +127,17 @@ def compute(
         The trunk cylinder, for ``cylinder_distance``.
     progress : callable(float), optional
         Called with the fraction done.
+    normalise_counts : bool
+        Multiply each neighbour count by ``(spacing / r)^2`` (:func:`count_scale`): about the
+        share of a flat disc of radius r that is filled, independent of how densely the cloud was
+        sampled (on a twig thinner than r it falls with the twig's radius). False: raw counts
+        (CloudCompare, paper).
     """
     xyz = np.asarray(xyz, dtype=np.float64)
     out = np.zeros((len(xyz), len(FEATURE_NAMES)), dtype=np.float32)
     if len(xyz) == 0:
         return out
+    spacing = count_scale(xyz) if normalise_counts else None
     col = {name: i for i, name in enumerate(FEATURE_NAMES)}
     tags = ("2", "4", "8", "15")
     for level, (tag, radius, grid) in enumerate(zip(tags, radii, grids, strict=True)):
@@ -119,7 +146,7 @@ def compute(
         safe_total = np.where(total > 0, total, 1.0)
         safe_l1 = np.where(l1 > 0, l1, 1.0)
         values = {
-            "neighbours": count,
+            "neighbours": count if spacing is None else count * (spacing / radius) ** 2,
             "pca1": np.where(total > 0, l1 / safe_total, 1.0),
             "pca2": l2 / safe_total,
             "omnivariance": np.cbrt(l1 * l2 * l3),
