@@ -1,12 +1,15 @@
 """Benchmark of branch geometry and pruning candidates on synthetic trees with planted defects.
 
-Two settings:
+Three settings:
 
 - ``truth``: the generator's skeleton (radii removed) with the generator's point-to-node
   assignment, so the numbers isolate the geometry and pruning stages;
 - ``skeleton``: the skeleton stages 7-10 (``treeskel.pipeline.skeletonise``) on perfect preprocessing
   (``treeskel.oracle``), then geometry and pruning: everything after the classifiers;
 - ``pipeline``: the whole method end to end (``treeskel.pipeline.run``, needs trained models).
+
+In the last two the graph and the pruning report are the pipeline's own: geometry runs inside it
+on its own point-to-node assignment (the trunk slice or k-means cluster of each subsampled point).
 
 Seeds default to 2100-2111: none of them was looked at while the rules were written (development
 used seeds below 2000 and 2001-2005).
@@ -39,7 +42,6 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from treeskel import labels as L  # noqa: E402
 from treeskel.geometry import describe, measure  # noqa: E402
 from treeskel.geometry.topology import Topology, apply_transform  # noqa: E402
 from treeskel.params import PruningParams  # noqa: E402
@@ -129,36 +131,30 @@ def elevation_errors(est, truth_desc, span: float = 0.5) -> tuple[np.ndarray, in
     return np.array(errs), tried
 
 
-def pipeline_graph(tree, oracle: bool):
-    """Run the pipeline (or stages 7-10 on oracle preprocessing); measure geometry here if it did not.
+def pipeline_result(tree, oracle: bool, pruning: PruningParams):
+    """The pipeline's own graph and pruning report (or those of stages 7-10 on oracle preprocessing).
 
-    Without the pipeline's own point-to-node assignment, points labelled trunk or leading branch go
-    to their nearest graph node.
+    Geometry and pruning run inside the pipeline on its own point-to-node assignment (each
+    subsampled point's trunk slice or k-means cluster); a run whose geometry failed is reported.
     """
+    from treeskel.params import PipelineParams
     from treeskel.pipeline import run, skeletonise
 
+    params = PipelineParams(pruning=pruning)
     if oracle:
         from treeskel.oracle import oracle_preprocess
 
-        res = skeletonise(tree.cloud, oracle_preprocess(tree))
+        res = skeletonise(tree.cloud, oracle_preprocess(tree), params)
     else:
-        res = run(tree.cloud)
-    g = res.graph
-    if g.segments:
-        return g
-    t = np.array(g.transform)
-    xyz = apply_transform(t, tree.cloud.xyz)
-    topo = Topology.from_graph(g)
-    major = L.is_major(res.labels) & (res.labels != L.UNASSIGNED)
-    owner = np.full(len(xyz), -1, np.int64)
-    if major.any():
-        _, j = cKDTree(topo.pos).query(xyz[major])
-        owner[major] = topo.ids[j]
-    return measure(g, xyz, owner)
+        res = run(tree.cloud, params)
+    if not res.graph.segments:
+        raise RuntimeError(f"the pipeline measured no segments: {res.report.warnings}")
+    return res.graph, res.pruning
 
 
-def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool) -> dict:
-    report = find_candidates(graph, params)
+def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool, report=None) -> dict:
+    """Scores of one tree; ``report`` is the pipeline's own pruning report (computed here when None)."""
+    report = find_candidates(graph, params) if report is None else report
     truth = [np.array(d["cut_xyz"]) for d in tree.pruning_truth]
     cands = [np.array(c.cut_xyz) for c in report.candidates]
     m = match_cuts(cands, truth)
@@ -277,17 +273,18 @@ def main(argv=None) -> int:
         for mode in modes:
             t1 = time.perf_counter()
             try:
+                report = None
                 if mode == "truth":
                     xyz = apply_transform(np.array(tree.skeleton.transform), tree.cloud.xyz)
                     g = measure(strip_radii(tree.skeleton), xyz, tree.point_node)
                 else:
-                    g = pipeline_graph(tree, oracle=(mode == "skeleton"))
+                    g, report = pipeline_result(tree, oracle=(mode == "skeleton"), pruning=params)
                 if args.dump:
                     out = Path(args.dump)
                     out.mkdir(parents=True, exist_ok=True)
                     (out / f"{seed}_{mode}_graph.json").write_text(g.model_dump_json())
                     (out / f"{seed}_pruning_truth.json").write_text(json.dumps(tree.pruning_truth))
-                r = evaluate(g, tree, truth_desc, params, with_angles=(mode != "truth"))
+                r = evaluate(g, tree, truth_desc, params, with_angles=(mode != "truth"), report=report)
             except Exception as err:  # a benchmark reports a failure and goes on
                 line += f"; {mode} failed: {type(err).__name__}: {err}"
                 continue

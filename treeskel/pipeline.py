@@ -3,8 +3,11 @@
 :func:`run` is what the command line and the service's workers call. It runs the preprocessing
 (stages 1-6: subsample, levelling, ground/noise/outlier filters, major/minor forest; see
 :mod:`treeskel.preprocess`) and then :func:`skeletonise` (stages 7-10: trunk, branch nodes, graph,
-leading branches). :func:`skeletonise` takes any :class:`~treeskel.preprocess.Preprocessed`, which
-is how the benchmarks measure stages 7-10 alone on perfectly preprocessed synthetic trees.
+leading branches), then the branch geometry (:func:`treeskel.geometry.measure`: node radii,
+segments, trunk diameters) and the pruning candidates (:func:`treeskel.pruning.find_candidates`),
+both through :func:`treeskel.stages.measure.measure_and_prune`. :func:`skeletonise` takes any
+:class:`~treeskel.preprocess.Preprocessed`, which is how the benchmarks measure stages 7-10 alone
+on perfectly preprocessed synthetic trees.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from treeskel.stages.branch_nodes import cluster_branches, point_spacing
 from treeskel.stages.finish import NodeSet, finish_nodes
 from treeskel.stages.graph import build_tree
 from treeskel.stages.leading import depth_order, find_leading_branches
+from treeskel.stages.measure import measure_and_prune
 from treeskel.stages.trunk import Cylinder, find_trunk
 
 Progress = Callable[[str, float], None]
@@ -35,7 +39,9 @@ Progress = Callable[[str, float], None]
 FEW_POINTS = 20_000
 
 #: Relative share of the skeleton stages in the progress left after the preprocessing.
-_STAGES = (("trunk", 0.1), ("branch_nodes", 0.45), ("graph", 0.35), ("leading_branches", 0.1))
+_STAGES = (
+    ("trunk", 0.1), ("branch_nodes", 0.4), ("graph", 0.3), ("leading_branches", 0.1), ("geometry", 0.07), ("pruning", 0.03),
+)
 
 
 def peak_rss_bytes() -> int:
@@ -84,7 +90,8 @@ def run(
     Returns
     -------
     Result
-        Graph in the input frame, one label per input point, and the run report.
+        Graph in the input frame with node radii, segments and trunk diameters, one label per input
+        point, the run report and the pruning candidates.
 
     Raises
     ------
@@ -128,7 +135,13 @@ def skeletonise(
     started: float | None = None,
     progress_start: float = 0.0,
 ) -> Result:
-    """Stages 7-10 on a preprocessed cloud: trunk, branch nodes, graph, leading branches, labels.
+    """Stages 7-10 on a preprocessed cloud: trunk, branch nodes, graph, leading branches, labels;
+    then branch geometry and pruning candidates.
+
+    Geometry and pruning run on the levelled subsample with each point's own node (its trunk slice
+    or k-means cluster). When either fails on an odd graph (a :class:`~treeskel.errors.TreeskelError`),
+    the skeleton is kept: the result carries the graph without segments, an empty pruning report
+    and a warning saying why.
 
     Parameters
     ----------
@@ -230,8 +243,16 @@ def skeletonise(
         refine_trunk=params.trunk.refine_nodes, tip_nodes=params.graph.tip_nodes,
         min_spur_length=params.graph.min_spur_length,
     )
-    graph = _tree_graph(pre.transform, nodes, lead, labels)
+    graph, new_id = _tree_graph(pre.transform, nodes, lead, labels)
     clock.stage("leading_branches", _STAGES[3][1])
+
+    # Geometry and pruning: each subsampled point measured on the node that owns it.
+    point_node = _graph_node_of_points(node_of_sub, new_id, nodes)
+    shares = dict(_STAGES)
+    graph, pruning, more = measure_and_prune(
+        graph, xyz, point_node, pre.transform, params, stage=lambda name: clock.stage(name, shares[name])
+    )
+    warnings += more
 
     timings = _pre_timings(getattr(pre, "timings", None)) + clock.timings
     counts = {L.name(int(c)): int(n) for c, n in zip(*np.unique(labels, return_counts=True), strict=True)}
@@ -242,6 +263,8 @@ def skeletonise(
         n_leading_branches=len(graph.leading_branches),
         n_hole_bridges=int(tree.bridges),
         n_nodes_left_out=int((~tree.reached).sum()),
+        n_segments=len(graph.segments),
+        n_pruning_candidates=len(pruning.candidates),
     )
     report = RunReport(
         treeskel_version=__version__,
@@ -254,7 +277,21 @@ def skeletonise(
         total_seconds=time.perf_counter() - started,
         peak_memory_bytes=peak_rss_bytes(),
     )
-    return Result(graph=graph, labels=labels.astype(np.int32), report=report)
+    return Result(graph=graph, labels=labels.astype(np.int32), report=report, pruning=pruning)
+
+
+def _graph_node_of_points(node_of_sub: np.ndarray, new_id: np.ndarray, nodes: NodeSet) -> np.ndarray:
+    """Graph node id of each subsampled point, -1 for points on no node.
+
+    Trunk slices above the highest junction were folded into the top trunk node (their points
+    count there), so their points go to it; points of folded side spurs stay unassigned: they
+    sit beside their fork, not around its axis, and would widen its fitted radius.
+    """
+    node_id = new_id.copy()
+    folded_trunk = nodes.is_trunk & (new_id < 0)
+    if len(nodes.trunk_chain):
+        node_id[folded_trunk] = new_id[nodes.trunk_chain[-1]]
+    return np.where(node_of_sub >= 0, node_id[np.maximum(node_of_sub, 0)], -1)
 
 
 def _in_stem(trunk, centres: np.ndarray, tolerance: float) -> np.ndarray:
@@ -292,8 +329,11 @@ def _cluster_radii(pts: np.ndarray, cluster: np.ndarray, k: int) -> np.ndarray:
     return np.sqrt(np.maximum(val[:, 0] + val[:, 1], 0.0))
 
 
-def _tree_graph(transform, nodes: NodeSet, lead, labels) -> TreeGraph:
-    """The nodes as a TreeGraph in the input frame; ids: trunk bottom to top, then branches parents first."""
+def _tree_graph(transform, nodes: NodeSet, lead, labels) -> tuple[TreeGraph, np.ndarray]:
+    """The nodes as a TreeGraph in the input frame, and the graph id of each node (-1: not in the graph).
+
+    Ids: trunk bottom to top, then branches parents first.
+    """
     transform = np.asarray(transform, float)
     inv = np.linalg.inv(transform)
     xyz_in = nodes.xyz @ inv[:3, :3].T + inv[:3, 3]
@@ -324,7 +364,8 @@ def _tree_graph(transform, nodes: NodeSet, lead, labels) -> TreeGraph:
         {"id": k, "base_node": int(new_id[b]), "n_points": int(lb_points[k])}
         for k, b in enumerate(lead.base_nodes, start=1)
     ]
-    return TreeGraph(transform=transform.tolist(), root=0, nodes=out_nodes, edges=edges, leading_branches=leading)
+    graph = TreeGraph(transform=transform.tolist(), root=0, nodes=out_nodes, edges=edges, leading_branches=leading)
+    return graph, new_id
 
 
 def _pre_timings(timings) -> list[StageTiming]:

@@ -8,6 +8,7 @@ import pytest
 
 from tests.treeskel._trees import default_models_problem
 from treeskel.cli.process import parse_set
+from treeskel.schema import PruningReport, TreeGraph
 
 MODELS_PROBLEM = default_models_problem()
 
@@ -92,6 +93,23 @@ def test_a_run_writes_the_result_files(tmp_path):
     io.write(cloud, path)
     proc = _cli("process", str(path), "-o", str(tmp_path / "out"), "--set", "seed=1")
     assert proc.returncode == 0, proc.stderr
-    assert "leading_branches" in proc.stderr  # one progress line per stage
-    for name in ("graph.json", "labels.npy", "result.json", "labels.ply", "labels.laz"):
+    assert "leading_branches" in proc.stderr and "pruning" in proc.stderr  # one progress line per stage
+    names = ("graph.json", "labels.npy", "result.json", "pruning.json", "labels.ply", "labels.laz", "preview.png", "scene.glb")
+    for name in names:
         assert (tmp_path / "out" / name).is_file()
+    assert PruningReport.model_validate_json((tmp_path / "out" / "pruning.json").read_text()).profile
+    assert TreeGraph.model_validate_json((tmp_path / "out" / "graph.json").read_text()).segments
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(MODELS_PROBLEM is not None, reason=str(MODELS_PROBLEM))
+def test_no_pictures_skips_the_png_and_glb(tmp_path, capsys):
+    from treeskel import io
+    from treeskel.synth import SynthParams, make_tree
+
+    path = tmp_path / "t.ply"
+    io.write(make_tree(SynthParams(seed=1005, n_points=25_000)).cloud, path)
+    proc = _main(capsys, "process", str(path), "-o", str(tmp_path / "out"), "--no-pictures", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    written = {p.name for p in (tmp_path / "out").iterdir()}
+    assert written == {"graph.json", "labels.npy", "result.json", "pruning.json", "labels.ply", "labels.laz"}

@@ -67,7 +67,9 @@ def test_full_pipeline_with_default_models(small_tree):
     assert stages["ground_tree"].overall_accuracy >= 97
     fractions = [f for _, f in calls]
     assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
-    assert {"trunk", "branch_nodes", "graph", "leading_branches"} <= {s for s, _ in calls}
+    assert {"trunk", "branch_nodes", "graph", "leading_branches", "geometry", "pruning"} <= {s for s, _ in calls}
+    assert result.graph.segments and result.graph.trunk is not None and result.graph.trunk.diameter_05
+    assert result.pruning is not None
     assert result.report.models and all(m.version for m in result.report.models)
 
 
@@ -85,12 +87,12 @@ def test_result_files(tmp_path):
     tree = hand_tree(seed=1, spacing=0.012)
     cloud = Cloud(tree.xyz)
     result = skeletonise(cloud, perfect_pre(tree.xyz))
-    paths = result.save(tmp_path, cloud)
-    assert {p.name for p in paths.values()} == {"graph.json", "labels.npy", "result.json", "labels.ply", "labels.laz"}
+    paths = result.save(tmp_path, cloud, pictures=False)
+    assert {p.name for p in paths.values()} == {"graph.json", "labels.npy", "result.json", "pruning.json", "labels.ply", "labels.laz"}
     assert np.array_equal(np.load(paths["labels.npy"]), result.labels)
     report = json.loads(paths["result.json"].read_text())
     assert report["parameters"]["graph"]["max_gap"] == 0.03
-    assert {t["stage"] for t in report["timings"]} >= {"trunk", "branch_nodes", "graph", "leading_branches"}
+    assert {t["stage"] for t in report["timings"]} >= {"trunk", "branch_nodes", "graph", "leading_branches", "geometry", "pruning"}
     graph = json.loads(paths["graph.json"].read_text())
     assert graph["frame"] == "input" and len(graph["transform"]) == 4
     for name in ("labels.ply", "labels.laz"):

@@ -1,7 +1,9 @@
 """``treeskel process CLOUD -o OUTDIR``: run the whole pipeline on one tree cloud.
 
-Writes ``graph.json``, ``labels.npy``, ``result.json``, ``labels.ply`` and ``labels.laz`` into
-OUTDIR and prints one progress line per stage on stderr (``--quiet`` turns them off).
+Writes ``graph.json`` (skeleton with branch geometry), ``labels.npy``, ``result.json``,
+``pruning.json`` (pruning candidates), ``labels.ply``, ``labels.laz``, ``preview.png`` and
+``scene.glb`` into OUTDIR (``--no-pictures`` skips the last two) and prints one progress line per
+stage on stderr (``--quiet`` turns them off).
 
 Parameters come from the defaults (the paper's values), then ``--params FILE`` (JSON, same shape as
 ``result.json``'s ``parameters``), then each ``--set section.field=value`` (value parsed as JSON
@@ -83,7 +85,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "process",
         help="run the pipeline on one tree cloud",
-        description="Turn one tree cloud (PLY, LAS/LAZ, XYZ) into graph.json, labels.npy, result.json and labelled PLY/LAZ.",
+        description="Turn one tree cloud (PLY, LAS/LAZ, XYZ) into graph.json, labels.npy, result.json, pruning.json, "
+        "labelled PLY/LAZ, a PNG preview and a GLB scene.",
     )
     p.add_argument("cloud", help="input point cloud")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="directory for the result files")
@@ -94,6 +97,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--units", choices=("mm", "cm", "m"), default="m", help="unit of the file's coordinates (default m)")
     p.add_argument("--models", metavar="DIR", help="model directory (default: the installed default models)")
+    p.add_argument("--no-pictures", dest="pictures", action="store_false", help="do not write preview.png and scene.glb")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
@@ -112,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     models = modelstore.load(args.models) if args.models else None
     result = pipeline.run(cloud, params, progress, models)
     try:
-        paths = result.save(args.output, cloud)
+        paths = result.save(args.output, cloud, pictures=args.pictures)
     except OSError as err:
         raise TreeskelError(f"cannot write the result to {args.output}: {err.strerror or err}") from None
     if not args.quiet:
@@ -121,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
     counts = result.report.counts
     print(
         f"{args.cloud}: {len(cloud)} points, {counts.get('n_leading_branches', 0)} leading branches, "
-        f"{counts.get('n_nodes', 0)} nodes, {result.report.total_seconds:.1f} s -> {Path(args.output)}"
+        f"{counts.get('n_nodes', 0)} nodes, {counts.get('n_pruning_candidates', 0)} pruning candidates, "
+        f"{result.report.total_seconds:.1f} s -> {Path(args.output)}"
     )
     for name in paths:
         print(f"  {paths[name]}")
