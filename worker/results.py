@@ -12,7 +12,7 @@ def save_result(result, cloud, workdir: Path, storage, prefix: str) -> dict[str,
     """Save ``result`` (a ``treeskel.result.Result``) under ``prefix``; returns file name -> ETag (content hash)."""
     from treeskel import io
 
-    result.save(workdir, cloud)
+    result.save(workdir, cloud, pictures=False)  # previews are not served; they cost seconds per job
     if not (workdir / "labels.las").exists():
         io.write(cloud, workdir / "labels.las", fields={"label": np.asarray(result.labels, np.int32)})
     pruning = getattr(result, "pruning", None)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tests.service.stack import tree_ply, wait_for
-from treeskel.schema import RunReport, TreeGraph
+from treeskel.schema import PruningReport, RunReport, TreeGraph
 
 PROBLEM = "application/problem+json"
 pytestmark = pytest.mark.slow
@@ -92,6 +92,10 @@ def test_pruning(stack, done_job):
     with stack.client(token) as c:
         r = c.get(f"/v1/jobs/{job['id']}/pruning")
         assert r.status_code == 200 and isinstance(r.json()["candidates"], list) and r.headers["ETag"]
+        if (stack.root / "storage" / "results" / job["id"] / "pruning.json").exists():
+            PruningReport.model_validate(r.json())  # the library's report, served as written
+        else:
+            assert r.json()["note"]
 
 
 def test_idempotency_key_returns_the_same_job(stack, worker, client):
