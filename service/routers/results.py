@@ -13,7 +13,7 @@ from fastapi.responses import FileResponse, StreamingResponse
 from service.deps import ApiKeyDep, Services, ServicesDep
 from service.models import PruningOut
 from service.problems import Problem, problem_responses
-from treeskel.schema import RunReport, TreeGraph
+from treeskel.schema import PruningReport, RunReport, TreeGraph
 
 router = APIRouter(prefix="/v1/jobs/{job_id}", tags=["results"])
 
@@ -73,7 +73,7 @@ def get_result(job_id: str, request: Request, services: ServicesDep, key: ApiKey
     return _file(request, services, _succeeded(job_id, services, key.name), "result.json", "application/json")
 
 
-@router.get("/pruning", response_model=PruningOut, responses={304: {"description": "Not Modified"}, **problem_responses(401, 404, 409)})
+@router.get("/pruning", response_model=PruningReport | PruningOut, responses={304: {"description": "Not Modified"}, **problem_responses(401, 404, 409)})
 def get_pruning(job_id: str, request: Request, services: ServicesDep, key: ApiKeyDep) -> Response:
     """Pruning candidates of the run (an empty list, with a note, when the pipeline computes none)."""
     rec = _succeeded(job_id, services, key.name)
