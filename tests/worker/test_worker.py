@@ -12,8 +12,8 @@ from tests.service.stack import tree_ply, wait_for
 pytestmark = pytest.mark.slow
 
 
-def _job(client, shift: float, seed: int = 0) -> str:
-    r = client.post("/v1/jobs", content=tree_ply(seed=11, shift=shift), params={"filename": "t.ply", "params": f'{{"seed": {seed}}}'},
+def _job(client, shift: float, seed: int = 0, n_points: int = 20_000) -> str:
+    r = client.post("/v1/jobs", content=tree_ply(seed=11, n_points=n_points, shift=shift), params={"filename": "t.ply", "params": f'{{"seed": {seed}}}'},
                     headers={"Content-Type": "application/octet-stream"})
     assert r.status_code == 202, r.text
     return r.json()["id"]
@@ -101,7 +101,8 @@ def test_an_input_that_keeps_killing_its_worker_fails_after_max_attempts(stack, 
 def test_soft_time_limit_fails_the_job_with_a_problem(stack, client):
     worker = stack.start_worker(concurrency=1, soft_time_limit=1, hard_time_limit=20, visibility_timeout=50)
     try:
-        job = _finished(client, _job(client, 6.0))
+        # A warm worker finishes a 20k-point tree in about a second; 300k points take several.
+        job = _finished(client, _job(client, 6.0, n_points=300_000))
         assert job["state"] == "failed" and job["problem"]["type"].endswith("/time-limit"), job
     finally:
         worker.stop()
