@@ -65,13 +65,6 @@ class JobList(BaseModel):
     next: str | None = Field(None, description="URL of the next page, if any.")
 
 
-class PruningOut(BaseModel):
-    model_config = ConfigDict(extra="allow")
-
-    candidates: list[dict[str, Any]] = Field(default_factory=list)
-    note: str | None = None
-
-
 class Health(BaseModel):
     status: Literal["ok", "unavailable"]
     checks: dict[str, Any] = Field(default_factory=dict)

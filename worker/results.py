@@ -12,12 +12,9 @@ def save_result(result, cloud, workdir: Path, storage, prefix: str) -> dict[str,
     """Save ``result`` (a ``treeskel.result.Result``) under ``prefix``; returns file name -> ETag (content hash)."""
     from treeskel import io
 
-    result.save(workdir, cloud, pictures=False)  # previews are not served; they cost seconds per job
+    result.save(workdir, cloud, pictures=True)  # preview.png and scene.glb are served by the API
     if not (workdir / "labels.las").exists():
         io.write(cloud, workdir / "labels.las", fields={"label": np.asarray(result.labels, np.int32)})
-    pruning = getattr(result, "pruning", None)
-    if pruning is not None and hasattr(pruning, "model_dump_json") and not (workdir / "pruning.json").exists():
-        (workdir / "pruning.json").write_text(pruning.model_dump_json(indent=1))
     etags = {}
     for item in sorted(workdir.iterdir()):
         digest = hashlib.sha256()

@@ -1,4 +1,4 @@
-"""``/v1/jobs/{id}/graph|labels|pruning|result``: a succeeded job's files, immutable, with ETags."""
+"""``/v1/jobs/{id}/graph|labels|pruning|result|preview|scene``: a succeeded job's files, immutable, with ETags."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
 
 from service.deps import ApiKeyDep, Services, ServicesDep
-from service.models import PruningOut
 from service.problems import Problem, problem_responses
 from treeskel.schema import PruningReport, RunReport, TreeGraph
 
@@ -21,7 +20,6 @@ CACHE = "private, max-age=31536000, immutable"
 LABEL_TYPES = {"json": "application/json", "npy": "application/x-npy", "las": "application/vnd.las",
                "laz": "application/vnd.laszip", "ply": "application/x-ply"}
 LABEL_FILES = {"npy": "labels.npy", "las": "labels.las", "laz": "labels.laz", "ply": "labels.ply"}
-NO_PRUNING_NOTE = "pruning candidates are not computed by this version of the pipeline"
 
 
 def _succeeded(job_id: str, services: Services, owner: str) -> dict[str, str]:
@@ -73,17 +71,29 @@ def get_result(job_id: str, request: Request, services: ServicesDep, key: ApiKey
     return _file(request, services, _succeeded(job_id, services, key.name), "result.json", "application/json")
 
 
-@router.get("/pruning", response_model=PruningReport | PruningOut, responses={304: {"description": "Not Modified"}, **problem_responses(401, 404, 409)})
+@router.get("/pruning", response_model=PruningReport, responses={304: {"description": "Not Modified"}, **problem_responses(401, 404, 409)})
 def get_pruning(job_id: str, request: Request, services: ServicesDep, key: ApiKeyDep) -> Response:
-    """Pruning candidates of the run (an empty list, with a note, when the pipeline computes none)."""
-    rec = _succeeded(job_id, services, key.name)
-    if services.storage.exists(f"results/{job_id}/pruning.json"):
-        return _file(request, services, rec, "pruning.json", "application/json")
-    etag = _etag(rec, "pruning-none")
-    if _not_modified(request, etag):
-        return Response(status_code=304, headers={"ETag": etag, "Cache-Control": CACHE})
-    body = PruningOut(candidates=[], note=NO_PRUNING_NOTE).model_dump_json()
-    return Response(body, media_type="application/json", headers={"ETag": etag, "Cache-Control": CACHE})
+    """``pruning.json``: pruning candidates with the cut, what it removes, the rules that fired and a priority."""
+    return _file(request, services, _succeeded(job_id, services, key.name), "pruning.json", "application/json")
+
+
+@router.get("/preview", response_class=Response,
+            responses={200: {"description": "Three views (front, side, top): points coloured by label, the skeleton, pruning cuts",
+                             "content": {"image/png": {"schema": {"type": "string", "format": "binary"}}}},
+                       304: {"description": "Not Modified"}, **problem_responses(401, 404, 409)})
+def get_preview(job_id: str, request: Request, services: ServicesDep, key: ApiKeyDep) -> Response:
+    """``preview.png``: a picture of the result for a quick look."""
+    return _file(request, services, _succeeded(job_id, services, key.name), "preview.png", "image/png")
+
+
+@router.get("/scene", response_class=Response,
+            responses={200: {"description": "glTF 2.0 binary: skeleton lines, points coloured by label with a _BRANCH_ID attribute, cut markers",
+                             "content": {"model/gltf-binary": {"schema": {"type": "string", "format": "binary"}}}},
+                       304: {"description": "Not Modified"}, **problem_responses(401, 404, 409)})
+def get_scene(job_id: str, request: Request, services: ServicesDep, key: ApiKeyDep) -> Response:
+    """``scene.glb``: the result as a 3D scene a three.js front end loads with its stock GLTFLoader."""
+    return _file(request, services, _succeeded(job_id, services, key.name), "scene.glb", "model/gltf-binary",
+                 download=f"{job_id}-scene.glb")
 
 
 def _negotiate(request: Request, fmt: str | None) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import struct
 
 import numpy as np
 import pytest
@@ -92,10 +93,21 @@ def test_pruning(stack, done_job):
     with stack.client(token) as c:
         r = c.get(f"/v1/jobs/{job['id']}/pruning")
         assert r.status_code == 200 and isinstance(r.json()["candidates"], list) and r.headers["ETag"]
-        if (stack.root / "storage" / "results" / job["id"] / "pruning.json").exists():
-            PruningReport.model_validate(r.json())  # the library's report, served as written
-        else:
-            assert r.json()["note"]
+        PruningReport.model_validate(r.json())  # the library's report, served as written
+
+
+def test_preview_and_scene(stack, done_job):
+    token, job, _ = done_job
+    with stack.client(token) as c:
+        png = c.get(f"/v1/jobs/{job['id']}/preview")
+        assert png.status_code == 200 and png.headers["content-type"] == "image/png"
+        assert png.content.startswith(b"\x89PNG\r\n\x1a\n") and png.headers["ETag"]
+        again = c.get(f"/v1/jobs/{job['id']}/preview", headers={"If-None-Match": png.headers["ETag"]})
+        assert again.status_code == 304
+        glb = c.get(f"/v1/jobs/{job['id']}/scene")
+        assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
+        magic, version, length = struct.unpack_from("<4sII", glb.content)
+        assert magic == b"glTF" and version == 2 and length == len(glb.content)
 
 
 def test_idempotency_key_returns_the_same_job(stack, worker, client):
@@ -210,7 +222,7 @@ def test_a_cloud_the_pipeline_cannot_use_fails_with_a_problem(stack, worker, cli
 def test_another_keys_job_is_404_and_no_key_is_401(stack, done_job):
     _, job, cloud = done_job
     with stack.client(stack.new_key()) as other:
-        for path in ("", "/graph", "/labels", "/pruning", "/result"):
+        for path in ("", "/graph", "/labels", "/pruning", "/result", "/preview", "/scene"):
             r = other.get(f"/v1/jobs/{job['id']}{path}")
             assert r.status_code == 404 and r.headers["content-type"].startswith(PROBLEM), path
         assert other.delete(f"/v1/jobs/{job['id']}").status_code == 404
