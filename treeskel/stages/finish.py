@@ -20,8 +20,7 @@ from treeskel.stages.branch_nodes import BranchClusters
 from treeskel.stages.leading import LeadingBranches, depth_order
 from treeskel.stages.trunk import Trunk, junction_height
 
-_DIRECTION_LENGTH = 0.25  # m of a branch used for its direction at the junction when too few nodes for a curve
-_TANGENT_LENGTH = 0.5  # m of a branch a quadratic is fitted to for its tangent at the base
+_DIRECTION_LENGTH = 0.25  # m of a branch used for its direction at the junction
 _MERGE_JUNCTIONS = 0.02  # junctions closer than this along the trunk share a node, m
 
 
@@ -47,30 +46,6 @@ def _direction(b: int, centres, children, weight) -> np.ndarray:
         length += float(np.linalg.norm(centres[nxt] - centres[cur]))
         cur = nxt
     return centres[cur] - centres[b]
-
-
-def _base_tangent(b: int, centres, children, weight) -> tuple[np.ndarray, np.ndarray]:
-    """Base point and direction of a branch where it leaves the trunk.
-
-    Branches curve (they bend up towards the light), so a straight chord over their first 25 cm is
-    steeper than the branch where it leaves the trunk, and followed back it meets the trunk axis too
-    low (by 5 cm in the median on the synthetic trees). A quadratic in arc length fitted to the
-    nodes of the first 50 cm gives the tangent at the base instead; with fewer than four nodes the
-    chord is used.
-    """
-    cur, s, pts, arc = b, 0.0, [centres[b]], [0.0]
-    while s < _TANGENT_LENGTH and children[cur]:
-        nxt = max(children[cur], key=lambda c: (weight[c], -c))
-        s += float(np.linalg.norm(centres[nxt] - centres[cur]))
-        cur = nxt
-        pts.append(centres[cur])
-        arc.append(s)
-    if len(pts) >= 4:
-        arc = np.asarray(arc)
-        coef, *_ = np.linalg.lstsq(np.column_stack([np.ones_like(arc), arc, arc**2]), np.asarray(pts), rcond=None)
-        if np.linalg.norm(coef[1]) > 1e-6:
-            return coef[0], coef[1]
-    return centres[b], _direction(b, centres, children, weight)
 
 
 def finish_nodes(
@@ -153,12 +128,9 @@ def finish_nodes(
         junctions: list[tuple[float, int]] = []
         for b in lead.base_nodes:
             s = int(parent[b])
-            mu = junction_height(trunk, *_base_tangent(int(b), centres, children, points))
+            mu = junction_height(trunk, centres[b], _direction(int(b), centres, children, points))
             lo, hi = t_slice[s] - 2 * height, t_slice[s] + 2 * height
-            # Where the stem divides above its last slice, the bases of the scaffolds sit above that
-            # slice: their junctions may too (capping them at the slice put them 7 cm low).
-            top = max(trunk.top, float((centres[b] - p0) @ axis))
-            mu = float(np.clip(mu, max(lo, t_foot), min(hi, top)))
+            mu = float(np.clip(mu, max(lo, t_foot), min(hi, trunk.top)))
             for tj, jid in junctions:
                 if abs(tj - mu) < _MERGE_JUNCTIONS:
                     parent[b] = jid
