@@ -199,6 +199,12 @@ class GraphParams(BaseModel):
         description="Dijkstra weight: 'min_distance' between the clusters' points (paper) or the distance between "
         "cluster centres for clusters within max_gap (shortest paths then follow the branches).",
     )
+    gap_weight: float = Field(
+        4.0, ge=0, le=100,
+        description="With 'centroid' weights, each edge also costs this times its squared gap between the clusters' "
+        "points: clusters of one branch touch (gap about the point spacing), a 2-3 cm gap is mostly a jump to a "
+        "neighbouring branch (1: gap and centre distance count alike; held-out trees: node match +0.7, edges +0.5 points).",
+    )
     bridge_holes: bool = Field(
         True,
         description="Second pass attaching components still disconnected after Dijkstra across larger gaps (holes in "

@@ -85,3 +85,16 @@ def test_each_node_goes_to_the_nearest_trunk_node():
     tree = build_tree(xyz, node, centres, 2)
     assert tree.parent[1] == 0  # trunk chain
     assert tree.parent[2] == 0 and tree.parent[6] == 1  # the two ends hang from their nearer trunk node
+
+
+@pytest.mark.parametrize("gap_weight", [0.0, 1.0, 4.0])
+def test_centroid_weight_charges_the_gap_between_clusters(gap_weight):
+    from treeskel.stages.graph import Adjacency, _weights
+
+    centres = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.1, 0.05, 0]])
+    adj = Adjacency(np.array([1, 1]), np.array([0, 2]), np.array([0.005, 0.025]))  # touching; 2.5 cm apart
+    w = _weights(adj, centres, GraphParams(gap_weight=gap_weight), n_trunk=0)
+    expected = np.array([0.01, 0.0025]) + gap_weight * np.array([0.005, 0.025]) ** 2
+    assert np.allclose(w, expected, atol=1e-9)
+    paper = _weights(adj, centres, GraphParams(edge_weight="min_distance", gap_weight=gap_weight))
+    assert np.allclose(paper, adj.distance, atol=1e-9)  # the paper's weights do not depend on it

@@ -135,10 +135,11 @@ def _weights(adj: Adjacency, centres: np.ndarray, params: GraphParams, n_trunk: 
     trunk_edge = adj.i < n_trunk
     # Squared centre distance: a path through an intermediate node is always cheaper than a jump over it
     # (a^2 + b^2 < (a + b)^2), so paths step from cluster to neighbouring cluster and no cluster is left
-    # hanging beside the path as a false side branch. The squared gap makes a gap cost more than a touch.
+    # hanging beside the path as a false side branch. The squared gap makes a gap cost more than a touch,
+    # weighted so that a path does not cut across from one branch to a neighbouring one it nearly touches.
     w = np.sum((centres[adj.i] - centres[adj.j]) ** 2, axis=1)
     w[trunk_edge] = 0.0
-    return w + adj.distance**2 + _EPS
+    return w + params.gap_weight * adj.distance**2 + _EPS
 
 
 
