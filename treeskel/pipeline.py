@@ -30,13 +30,18 @@ from treeskel.stages.branch_nodes import cluster_branches, point_spacing
 from treeskel.stages.finish import NodeSet, finish_nodes
 from treeskel.stages.graph import build_tree
 from treeskel.stages.leading import depth_order, find_leading_branches
-from treeskel.stages.measure import measure_and_prune
+from treeskel.stages.measure import empty_pruning, measure_and_prune
 from treeskel.stages.trunk import Cylinder, find_trunk
 
 Progress = Callable[[str, float], None]
 
 #: Below this many input points the result carries a warning that it is coarse.
 FEW_POINTS = 20_000
+#: Fewer input points, or fewer distinct positions after subsampling, than this is an error, not a
+#: result: the neighbourhood features, the ground plane and the outlier filter all need about ten
+#: neighbours to say anything, so below it even "no woody structure" would be a guess. From here up,
+#: a cloud with no woody structure the skeleton can use is a warning and a root-only result.
+MIN_POINTS = 10
 
 #: Relative share of the skeleton stages in the progress left after the preprocessing.
 _STAGES = (
@@ -96,7 +101,11 @@ def run(
     Raises
     ------
     PipelineError
-        When no result is possible (empty cloud, no tree left after filtering).
+        When no result is possible: fewer than :data:`MIN_POINTS` points (or distinct positions at
+        the subsample spacing), all points at one position, non-finite coordinates, or no tree
+        points at all left after the ground and noise filters. A cloud whose filters leave no
+        woody structure (no major-branch points, or no trunk in them) is not an error: the result
+        keeps every point's filter label, has a single root node and says why in its warnings.
     ModelError
         When no models are given and the default set is missing.
 
@@ -116,6 +125,10 @@ def run(
         raise PipelineError("the cloud has no points")
     if not np.isfinite(cloud.xyz).all():
         raise PipelineError("the cloud has non-finite coordinates (NaN or infinity)")
+    if len(cloud) < MIN_POINTS:
+        raise PipelineError(f"the cloud has only {len(cloud)} points; at least {MIN_POINTS} are needed")
+    if not np.ptp(cloud.xyz, axis=0).any():
+        raise PipelineError(f"all {len(cloud)} points have the same coordinates")
     if models is None:
         models = modelstore.load_default()
 
@@ -172,23 +185,39 @@ def skeletonise(
     if len(inverse) != len(cloud):
         raise PipelineError(f"preprocessing mapped {len(inverse)} points, the cloud has {len(cloud)}")
 
-    major = sub_labels == L.UNASSIGNED
-    if not major.any():
-        got = ", ".join(f"{int(n)} {L.name(int(c))}" for c, n in zip(*np.unique(sub_labels, return_counts=True), strict=True))
+    if len(xyz) < MIN_POINTS:
         raise PipelineError(
-            f"no woody tree points left after the ground, noise and branch filters ({len(sub_labels)} subsampled "
-            f"points: {got}): is this a single tree cloud?"
+            f"the cloud has only {len(xyz)} distinct positions at {1000 * params.subsample.min_spacing:.0f} mm "
+            f"spacing ({len(cloud)} input points); at least {MIN_POINTS} are needed"
+        )
+    major = sub_labels == L.UNASSIGNED
+    on_tree = major | (sub_labels == L.MINOR)
+    if not on_tree.any():
+        raise PipelineError(
+            f"no tree points left after the ground and noise filters ({len(sub_labels)} subsampled points: "
+            f"{_label_summary(sub_labels)}): is this a tree cloud?"
         )
     if len(cloud) < FEW_POINTS:
         warnings.append(f"only {len(cloud)} points: the skeleton of so sparse a cloud is coarse")
+    if not major.any():
+        return _root_only(
+            cloud, pre, sub_labels, params, models, clock, started, warnings,
+            f"no woody structure found: 0 major-branch points after filtering ({len(cloud)} input points, "
+            f"{len(sub_labels)} subsampled: {_label_summary(sub_labels)})",
+        )
 
     # Stage 7: trunk.
     trunk = find_trunk(xyz, major, pre.cylinder, params.trunk)
     if trunk is None:
-        warnings.append("no trunk cylinder was found: the trunk is taken as a vertical stem under the lowest branch points")
         trunk = find_trunk(xyz, major, _fallback_cylinder(xyz[major]), params.trunk)
+        if trunk is not None:
+            warnings.append("no trunk cylinder was found: the trunk is taken as a vertical stem under the lowest branch points")
     if trunk is None:
-        raise PipelineError("no trunk found: no woody points near the base of the tree")
+        return _root_only(
+            cloud, pre, sub_labels, params, models, clock, started, warnings,
+            f"no woody structure found: no trunk in {int(major.sum())} major-branch points ({len(cloud)} input "
+            "points); they stay unassigned",
+        )
     n_trunk = trunk.n_slices
     clock.stage("trunk", _STAGES[0][1])
 
@@ -254,9 +283,7 @@ def skeletonise(
     )
     warnings += more
 
-    timings = _pre_timings(getattr(pre, "timings", None)) + clock.timings
-    counts = {L.name(int(c)): int(n) for c, n in zip(*np.unique(labels, return_counts=True), strict=True)}
-    counts.update(
+    report = _report(cloud, pre, labels, params, models, clock, started, warnings, dict(
         n_subsample=int(len(xyz)),
         n_nodes=len(graph.nodes),
         n_trunk_nodes=int(n_trunk),
@@ -265,19 +292,60 @@ def skeletonise(
         n_nodes_left_out=int((~tree.reached).sum()),
         n_segments=len(graph.segments),
         n_pruning_candidates=len(pruning.candidates),
-    )
-    report = RunReport(
+    ))
+    return Result(graph=graph, labels=labels.astype(np.int32), report=report, pruning=pruning)
+
+
+def _report(cloud, pre, labels, params, models, clock, started, warnings, more_counts) -> RunReport:
+    """The run report: label counts plus ``more_counts``, timings of both halves, memory."""
+    counts = {L.name(int(c)): int(n) for c, n in zip(*np.unique(labels, return_counts=True), strict=True)}
+    counts.update(more_counts)
+    return RunReport(
         treeskel_version=__version__,
         parameters=params.model_dump(mode="json"),
         models=_model_infos(models),
         n_input_points=len(cloud),
         counts=counts,
         warnings=warnings,
-        timings=timings,
+        timings=_pre_timings(getattr(pre, "timings", None)) + clock.timings,
         total_seconds=time.perf_counter() - started,
         peak_memory_bytes=peak_rss_bytes(),
     )
-    return Result(graph=graph, labels=labels.astype(np.int32), report=report, pruning=pruning)
+
+
+def _label_summary(labels: np.ndarray) -> str:
+    return ", ".join(f"{int(n)} {L.name(int(c))}" for c, n in zip(*np.unique(labels, return_counts=True), strict=True))
+
+
+def _root_only(cloud, pre, sub_labels, params, models, clock, started, warnings, why: str) -> Result:
+    """The honest minimal result when the filters leave no woody structure to skeletonise.
+
+    Every input point keeps what the filters decided (ground, noise, minor branch, or unassigned
+    for major-branch points no trunk could be built from); the graph is a single root node at the
+    base of the tree points (the coordinate-wise median of the tree points within 10 cm of the
+    lowest one, at the lowest one's height, levelled frame), with no points, edges or leading
+    branches; the pruning report is empty. ``why`` is the warning that says what happened.
+    """
+    xyz = np.asarray(pre.xyz, float)
+    tree = xyz[(sub_labels == L.UNASSIGNED) | (sub_labels == L.MINOR)]
+    low = tree[tree[:, 2] <= tree[:, 2].min() + 0.1]
+    base = np.append(np.median(low, axis=0)[:2], tree[:, 2].min())
+    transform = np.asarray(pre.transform, float)
+    inv = np.linalg.inv(transform)
+    root = base @ inv[:3, :3].T + inv[:3, 3]
+    graph = TreeGraph(
+        transform=transform.tolist(), root=0, edges=[],
+        nodes=[{"id": 0, "xyz": tuple(float(v) for v in root), "kind": "trunk", "n_points": 0}],
+    )
+    warnings = [*warnings, f"{why}: the graph is a single root node at the base of the tree points"]
+    pruning = empty_pruning(params.pruning, "no pruning candidates: no woody structure to measure")
+    labels = sub_labels[np.asarray(pre.inverse, np.int64)].astype(np.int32)
+    clock.stage("minimal_result", 1.0)
+    report = _report(cloud, pre, labels, params, models, clock, started, warnings, dict(
+        n_subsample=int(len(xyz)), n_nodes=1, n_trunk_nodes=0, n_leading_branches=0, n_hole_bridges=0,
+        n_nodes_left_out=0, n_segments=0, n_pruning_candidates=0,
+    ))
+    return Result(graph=graph, labels=labels, report=report, pruning=pruning)
 
 
 def _graph_node_of_points(node_of_sub: np.ndarray, new_id: np.ndarray, nodes: NodeSet) -> np.ndarray:

@@ -118,12 +118,13 @@ def test_hand_tree_branches_match_their_scaffolds():
     assert score.overall_accuracy >= 95
 
 
-def test_no_wood_is_a_clear_error():
+def test_no_wood_is_a_warning_and_a_root_only_result():
     tree = hand_tree(seed=1, spacing=0.02)
     pre = perfect_pre(tree.xyz)
     pre = type(pre)(**{**pre.__dict__, "labels": np.full(len(tree.xyz), L.MINOR, np.int32)})
-    with pytest.raises(PipelineError, match="no woody"):
-        skeletonise(Cloud(tree.xyz), pre)
+    result = skeletonise(Cloud(tree.xyz), pre)
+    assert any(w.startswith("no woody structure found") for w in result.report.warnings)
+    assert len(result.graph.nodes) == 1 and (result.labels == L.MINOR).all()
 
 
 def test_missing_cylinder_falls_back_with_a_warning():
