@@ -112,11 +112,13 @@ def render(
 
     segs = np.empty((0, 2, 3))
     trunk_edge = np.empty(0, bool)
+    root = None
     if graph is not None and graph.nodes:
         nodes = graph.node_index()
         ids = list(nodes)
         pos = _apply(transform, np.array([nodes[i].xyz for i in ids], dtype=float))
         where = {i: k for k, i in enumerate(ids)}
+        root = pos[where[graph.root]]  # drawn even when the graph is a lone root without edges
         if graph.edges:
             segs = np.stack(
                 [np.stack([pos[where[e.source]], pos[where[e.target]]]) for e in graph.edges]
@@ -137,6 +139,8 @@ def render(
         if len(segs):
             ax.add_collection(LineCollection(segs[~trunk_edge][:, :, [a, b]], colors="k", linewidths=0.8))
             ax.add_collection(LineCollection(segs[trunk_edge][:, :, [a, b]], colors="k", linewidths=2.0))
+        if root is not None:
+            ax.scatter([root[a]], [root[b]], s=40, facecolors="none", edgecolors="k", linewidths=1.5, zorder=4)
         if len(cut_pts):
             for sel, colour in ((True, "red"), (False, "darkorange")):
                 m = cut_sel == sel
