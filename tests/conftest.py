@@ -16,3 +16,18 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is not present in this checkout")
     return SHARED_DATA
+
+
+# The service and worker test packages each define their own ``stack`` (Redis, uvicorn, workers);
+# these two build on whichever one is in scope.
+@pytest.fixture
+def token(stack) -> str:
+    """A fresh API key of the stack."""
+    return stack.new_key()
+
+
+@pytest.fixture
+def client(stack, token):
+    """An HTTP client of the stack's API that sends ``token``."""
+    with stack.client(token) as c:
+        yield c

@@ -24,14 +24,3 @@ def worker(stack):
     """The session's worker (prefork, 2 pool processes); tests that kill workers start their own."""
     running = [w for w in stack.workers if w.proc.poll() is None]
     return running[0] if running else stack.start_worker(concurrency=2, name="main")
-
-
-@pytest.fixture
-def token(stack) -> str:
-    return stack.new_key()
-
-
-@pytest.fixture
-def client(stack, token):
-    with stack.client(token) as c:
-        yield c

@@ -15,14 +15,3 @@ def stack(tmp_path_factory):
     s.start_api()
     yield s
     s.close()
-
-
-@pytest.fixture
-def token(stack) -> str:
-    return stack.new_key()
-
-
-@pytest.fixture
-def client(stack, token):
-    with stack.client(token) as c:
-        yield c
