@@ -7,6 +7,7 @@ after the checks that do not depend on the format (point count limits, NaN/Inf, 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -179,3 +180,47 @@ def native(a: np.ndarray) -> np.ndarray:
     if a.dtype.byteorder in ("=", "|") or a.dtype.isnative:
         return a
     return a.astype(a.dtype.newbyteorder("="))
+
+
+def field_roles(
+    names: list[str],
+    *,
+    colour_names: dict[str, int],
+    intensity_names: set[str],
+    ignored: set[str] = frozenset(),
+    missing: Callable[[str], str],
+) -> tuple[list[int], list[int] | None, int | None, dict[str, int]]:
+    """Which column holds x/y/z, r/g/b, intensity and each extra field, by case-insensitive name.
+
+    Returns the x/y/z indices, the r/g/b indices (None unless all three are there: a lone "r" is
+    kept as an extra field, not taken as colour), the intensity index or None, and extra field
+    name -> index (names made unique with trailing underscores). ``missing(axis)`` words the error
+    for a missing coordinate.
+    """
+    low = [n.lower() for n in names]
+    xyz = []
+    for axis in "xyz":
+        if axis not in low:
+            raise CloudReadError(missing(axis))
+        xyz.append(low.index(axis))
+    colour: list[int | None] = [None, None, None]
+    intensity = None
+    extra: dict[str, int] = {}
+    for i, n in enumerate(low):
+        if i in xyz or n in ignored:
+            continue
+        if n in colour_names and colour[colour_names[n]] is None:
+            colour[colour_names[n]] = i
+        elif n in intensity_names and intensity is None:
+            intensity = i
+        else:
+            key = names[i] or f"col{i + 1}"
+            while key in extra:
+                key += "_"
+            extra[key] = i
+    if any(c is None for c in colour):
+        for c in colour:
+            if c is not None:
+                extra[names[c]] = c
+        return xyz, None, intensity, extra
+    return xyz, colour, intensity, extra

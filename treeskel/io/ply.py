@@ -98,7 +98,7 @@ def read_ply(path: str, *, units: str = "m", max_points: int = DEFAULT_MAX_POINT
         dtype = record_dtype(el, ENCODINGS[h.encoding], name)
         types = [dtype[i] for i in range(len(el.props))]
     xyz = np.empty((n, 3), dtype=np.float64)
-    has_colour = colour_i[0] is not None
+    has_colour = colour_i is not None
     raw_rgb = np.empty((n, 3), dtype=np.result_type(*[types[c] for c in colour_i])) if has_colour else None
     intensity = np.empty(n, dtype=np.float32) if intensity_i is not None else None
     extra = {k: np.empty(n, dtype=native(np.empty(0, types[i])).dtype) for k, i in extra_i.items()}

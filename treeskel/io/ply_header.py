@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from treeskel.errors import CloudReadError
+from treeskel.io._base import field_roles
 
 MAGIC = b"ply"
 MAX_HEADER_BYTES = 1 << 20
@@ -209,36 +210,12 @@ def vertex_element(h: PlyHeader, name: str) -> tuple[Element, int]:
     raise CloudReadError(f"{name}: no points (the PLY file has no vertex element)")
 
 
-def roles(el: Element, name: str) -> tuple[list[int], list[int | None], int | None, dict[str, int]]:
+def roles(el: Element, name: str) -> tuple[list[int], list[int] | None, int | None, dict[str, int]]:
     """Which property index holds x/y/z, r/g/b, intensity and each extra field."""
-    lowered = [p.name.lower() for p in el.props]
-    xyz = []
-    for axis in "xyz":
-        if axis not in lowered:
-            raise CloudReadError(f"{name}: PLY vertex element has no {axis!r} property")
-        xyz.append(lowered.index(axis))
-    colour: list[int | None] = [None, None, None]
-    intensity = None
-    extra: dict[str, int] = {}
-    for i, low in enumerate(lowered):
-        if i in xyz or low in IGNORED_NAMES:
-            continue
-        if low in COLOUR_NAMES and colour[COLOUR_NAMES[low]] is None:
-            colour[COLOUR_NAMES[low]] = i
-        elif low in INTENSITY_NAMES and intensity is None:
-            intensity = i
-        else:
-            key = el.props[i].name
-            while key in extra:
-                key += "_"
-            extra[key] = i
-    if any(c is None for c in colour):
-        # A lone "r" or "b" is not colour; keep whatever was found as an extra field.
-        for c in colour:
-            if c is not None:
-                extra[el.props[c].name] = c
-        colour = [None, None, None]
-    return xyz, colour, intensity, extra
+    return field_roles(
+        [p.name for p in el.props], colour_names=COLOUR_NAMES, intensity_names=INTENSITY_NAMES,
+        ignored=IGNORED_NAMES, missing=lambda axis: f"{name}: PLY vertex element has no {axis!r} property",
+    )
 
 
 def vertex_offset(path: str, h: PlyHeader, index: int, size: int, name: str) -> int:

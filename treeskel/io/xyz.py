@@ -31,6 +31,7 @@ from treeskel.io._base import (
     HeaderInfo,
     colour_to_uint8,
     display_name,
+    field_roles,
     file_size,
     finish_cloud,
 )
@@ -103,33 +104,10 @@ def _roles(names: list[str] | None, ncols: int, name: str) -> tuple[list[int], l
     if names is None:
         extra = {f"col{i + 1}": i for i in range(3, ncols)}
         return [0, 1, 2], None, None, extra
-    low = [n.lower() for n in names]
-    xyz = []
-    for axis in "xyz":
-        if axis not in low:
-            raise CloudReadError(f"{name}: header row ({', '.join(names)[:80]}) has no {axis!r} column")
-        xyz.append(low.index(axis))
-    colour: list[int | None] = [None, None, None]
-    intensity = None
-    extra: dict[str, int] = {}
-    for i, n in enumerate(low):
-        if i in xyz:
-            continue
-        if n in COLOUR and colour[COLOUR[n]] is None:
-            colour[COLOUR[n]] = i
-        elif n in INTENSITY and intensity is None:
-            intensity = i
-        else:
-            key = names[i] or f"col{i + 1}"
-            while key in extra:
-                key += "_"
-            extra[key] = i
-    if any(c is None for c in colour):
-        for c in colour:
-            if c is not None:
-                extra[names[c]] = c
-        return xyz, None, intensity, extra
-    return xyz, colour, intensity, extra
+    return field_roles(
+        names, colour_names=COLOUR, intensity_names=INTENSITY,
+        missing=lambda axis: f"{name}: header row ({', '.join(names)[:80]}) has no {axis!r} column",
+    )
 
 
 def _looks_like_colour(cols: np.ndarray) -> bool:
