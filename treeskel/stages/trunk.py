@@ -196,7 +196,10 @@ def _track_stem(t, uv, t0, height, n_slices, r, params: TrunkParams) -> tuple[np
         if above_band and s > 0:
             core = int((dc < params.core_radius * r).sum())
             ring = int(((dc > outer) & (dc <= outer + params.crown_ring_width)).sum())
-            if core > params.core_fraction * typical or ring > params.crown_ratio * n_tube:
+            # The shell is compared with at least half a typical slice too: where an occlusion hole
+            # thins the tube, the first scaffold leaving beside it would otherwise end the stem
+            # far below the crown base (everything above then becomes one leading branch).
+            if core > params.core_fraction * typical or ring > params.crown_ratio * max(n_tube, 0.5 * typical):
                 break
         member[sel[tube]] = s
         last = s
