@@ -43,15 +43,7 @@ def plant(cd, kind: str, k: int, sc: list[dict]) -> dict | None:
         d0 = direction(UP, rng.uniform(0, 10), rng.uniform(0, 2 * np.pi))
         length = rng.uniform(0.8, 1.4)
         grow_fn = _grower(cd, pts[j], d0, length, 0.2, lambda f: 1.0, 60, 90)
-        return base | {
-            "node": j,
-            "ratio": rng.uniform(0.32, 0.42),
-            "min_radius": 0.014,
-            "dir": d0,
-            "length": length,
-            "kind": kind,
-            "grow": grow_fn,
-        }
+        return _planted(base, kind, j, d0, length, grow_fn, rng.uniform(0.32, 0.42))
     if kind == "competing":
         j = node_at(0.22, 0.4)
         d = _unit(pts[j + 1] - pts[j])
@@ -64,14 +56,7 @@ def plant(cd, kind: str, k: int, sc: list[dict]) -> dict | None:
         dd = dd if dd is not None else direction(d, 20, 0)
         length = (L - s[j]) * rng.uniform(0.7, 0.9)
         grow_fn = _grower(cd, pts[j], dd, length, 0.35, lambda f: 0.15, -5, 80)
-        return base | {
-            "node": j,
-            "ratio": rng.uniform(0.72, 0.85),
-            "dir": dd,
-            "length": length,
-            "kind": kind,
-            "grow": grow_fn,
-        }
+        return _planted(base, kind, j, dd, length, grow_fn, rng.uniform(0.72, 0.85), min_radius=None)
     if kind == "inward":
         j = node_at(0.35, 0.6)
         rad = np.hypot(*pts[j][:2])
@@ -81,15 +66,7 @@ def plant(cd, kind: str, k: int, sc: list[dict]) -> dict | None:
         dd = np.cos(el) * -_radial(pts[j]) + np.sin(el) * UP
         length = min(rng.uniform(0.6, 1.0), 0.55 * rad)
         grow_fn = _grower(cd, pts[j], dd, length, 0.12, lambda f: 0.0, -10, 40)
-        return base | {
-            "node": j,
-            "ratio": rng.uniform(0.32, 0.42),
-            "min_radius": 0.014,
-            "dir": dd,
-            "length": length,
-            "kind": kind,
-            "grow": grow_fn,
-        }
+        return _planted(base, kind, j, dd, length, grow_fn, rng.uniform(0.32, 0.42))
     if kind == "hanger":
         j = node_at(0.3, 0.6)
         h = _radial(pts[j])
@@ -99,15 +76,7 @@ def plant(cd, kind: str, k: int, sc: list[dict]) -> dict | None:
         dd = np.cos(el) * h + np.sin(el) * UP
         length = rng.uniform(0.5, 0.9)
         grow_fn = _grower(cd, pts[j], dd, length, 0.15, lambda f: -0.2, -75, -15)
-        return base | {
-            "node": j,
-            "ratio": rng.uniform(0.32, 0.42),
-            "min_radius": 0.014,
-            "dir": dd,
-            "length": length,
-            "kind": kind,
-            "grow": grow_fn,
-        }
+        return _planted(base, kind, j, dd, length, grow_fn, rng.uniform(0.32, 0.42))
     if kind == "crossing":
         n = len(sc)
         order = sorted(range(n), key=lambda i: sc[i]["az"])
@@ -133,18 +102,19 @@ def plant(cd, kind: str, k: int, sc: list[dict]) -> dict | None:
         dd = _unit(Qp - P)
         length = float(np.linalg.norm(Qp - P) + rng.uniform(0.2, 0.4))
         grow_fn = _grower(cd, P, dd, length, 0.0, lambda f: 0.0, -90, 90)
-        return base | {
-            "node": j,
-            "ratio": rng.uniform(0.32, 0.42),
-            "min_radius": 0.014,
-            "dir": dd,
-            "length": length,
-            "kind": kind,
-            "grow": grow_fn,
-            "crosses_leading": oi + 1,
-            "gap": float(rng.uniform(0.003, 0.015)),
-        }
+        # Arguments are evaluated left to right: the ratio is drawn before the gap, as the trees' seeds expect.
+        return _planted(base, kind, j, dd, length, grow_fn, rng.uniform(0.32, 0.42),
+                        crosses_leading=oi + 1, gap=float(rng.uniform(0.003, 0.015)))
     raise ValueError(kind)
+
+
+def _planted(base: dict, kind: str, j: int, d: np.ndarray, length: float, grow_fn, ratio: float,
+             min_radius: float | None = 0.014, **more) -> dict:
+    """The spec of a planted branch; ``min_radius`` keeps thin defects major (None: the parent's taper decides)."""
+    spec = base | {"node": j, "ratio": ratio, "dir": d, "length": length, "kind": kind, "grow": grow_fn, **more}
+    if min_radius is not None:
+        spec["min_radius"] = min_radius
+    return spec
 
 
 def _grower(cd, start, d0, length, curvature, tropism, lo, hi):
