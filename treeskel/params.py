@@ -189,6 +189,19 @@ class NodeParams(BaseModel):
         "k-means on the raw points).",
     )
     contract_iterations: int = Field(3, ge=0, le=20, description="Neighbourhood-mean steps of the contraction.")
+    method: Literal["kmeans", "level_sets"] = Field(
+        "kmeans",
+        description="'kmeans': the paper's k-means clusters; 'level_sets': slices of equal geodesic distance from the "
+        "trunk, split into connected pieces, so nodes fork where the branches part (treeskel/stages/level_sets.py).",
+    )
+    level_width: float = Field(0.03, gt=0, le=1, description="With 'level_sets': width of a geodesic slice, m.")
+    level_link: float = Field(
+        0.015, gt=0, le=0.5,
+        description="With 'level_sets': points further apart than this are not neighbours for the geodesic distance "
+        "and the slice pieces, m (raised to three point spacings in sparser clouds).",
+    )
+    level_neighbours: int = Field(10, ge=2, le=64, description="With 'level_sets': neighbours linked per point.")
+    level_min_points: int = Field(10, ge=1, le=10_000, description="With 'level_sets': smaller pieces join the nearest piece.")
 
 
 class GraphParams(BaseModel):

@@ -223,7 +223,7 @@ def skeletonise(
 
     # Stage 8: branch nodes.
     branch_idx = np.nonzero(major & ~trunk.mask)[0]
-    clusters = cluster_branches(xyz[branch_idx], params.nodes, seed=params.seed)
+    clusters = cluster_branches(xyz[branch_idx], params.nodes, seed=params.seed, roots=xyz[trunk.mask])
     clock.stage("branch_nodes", _STAGES[1][1])
 
     # Stage 9: graph over trunk slices (0..t-1) and clusters (t..).
@@ -271,6 +271,7 @@ def skeletonise(
         trunk, clusters, centres, lead.parent, tree.reached & ~stub, lead, radii, input_points,
         refine_trunk=params.trunk.refine_nodes, tip_nodes=params.graph.tip_nodes,
         min_spur_length=params.graph.min_spur_length,
+        place_forks="arm_meeting" if params.nodes.method == "level_sets" else "parent_axis",
     )
     graph, new_id = _tree_graph(pre.transform, nodes, lead, labels)
     clock.stage("leading_branches", _STAGES[3][1])

@@ -125,8 +125,7 @@ def run_job(self, job_id: str) -> str:
     try:
         return _attempt(jobs, rec, token)
     except SoftTimeLimitExceeded:  # the limit struck outside the pipeline call (e.g. while importing it)
-        _fail(jobs, rec, token, problem("time-limit", "The job took too long",
-                                 f"stopped after the soft time limit of {settings.soft_time_limit} s"), "soft-time-limit")
+        _fail(jobs, rec, token, _soft_limit_problem(), "soft-time-limit")
         return "failed"
     except Exception as err:
         log.exception("job %s failed outside the pipeline", job_id)
@@ -209,11 +208,12 @@ def _run_pipeline(jobs: Jobs, rec: dict[str, str], token: str, workdir: Path, st
     except JobSuperseded:
         return "superseded", {}
     except SoftTimeLimitExceeded:
-        return "failed", {"problem": problem("time-limit", "The job took too long",
-                                             f"stopped after the soft time limit of {settings.soft_time_limit} s")}
+        return "failed", {"problem": _soft_limit_problem()}
     except FileNotFoundError:
         return "failed", {"problem": problem("cloud-missing", "The cloud is gone", "the job's cloud was deleted before it ran", 410)}
     except TreeskelError as err:
+        if _caused_by(err, SoftTimeLimitExceeded):  # the limit struck inside a reader, which wraps what it meets
+            return "failed", {"problem": _soft_limit_problem()}
         kind = {"CloudReadError": "cloud-read-error", "PipelineError": "pipeline-error", "ModelError": "model-error",
                 "ParameterError": "validation-error"}.get(type(err).__name__, "treeskel-error")
         status = 500 if kind == "model-error" else 422
@@ -225,3 +225,15 @@ def _run_pipeline(jobs: Jobs, rec: dict[str, str], token: str, workdir: Path, st
         return "failed", {"problem": problem("internal-error", "Internal error", f"{type(err).__name__}: {err}", 500)}
 
 
+def _caused_by(err: BaseException, kind: type[BaseException]) -> bool:
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, kind):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
+
+
+def _soft_limit_problem() -> dict:
+    return problem("time-limit", "The job took too long", f"stopped after the soft time limit of {settings.soft_time_limit} s")

@@ -27,6 +27,7 @@ from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
 from treeskel.params import NodeParams
+from treeskel.stages.level_sets import level_set_clusters
 from treeskel.stages.trunk import voxel_components
 
 
@@ -170,7 +171,9 @@ def _split(xyz: np.ndarray, labels: np.ndarray, voxel: float) -> np.ndarray:
     return np.unique(pieces, return_inverse=True)[1].astype(np.int64)
 
 
-def cluster_branches(xyz: np.ndarray, params: NodeParams | None = None, seed: int = 0) -> BranchClusters:
+def cluster_branches(
+    xyz: np.ndarray, params: NodeParams | None = None, seed: int = 0, roots: np.ndarray | None = None
+) -> BranchClusters:
     """Cluster branch points into branch nodes.
 
     Parameters
@@ -180,6 +183,8 @@ def cluster_branches(xyz: np.ndarray, params: NodeParams | None = None, seed: in
     params : NodeParams
     seed : int
         k-means seed; the same points and seed give the same clusters.
+    roots : ndarray of shape (m, 3), optional
+        Trunk points, where the geodesic distances of ``method="level_sets"`` start.
 
     Returns
     -------
@@ -196,6 +201,9 @@ def cluster_branches(xyz: np.ndarray, params: NodeParams | None = None, seed: in
     n = len(xyz)
     if n == 0:
         return BranchClusters(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
+    if params.method == "level_sets":
+        labels, _ = level_set_clusters(xyz, np.zeros((0, 3)) if roots is None else roots, params, point_spacing(xyz))
+        return _with_centres(labels, xyz)
     moved = contract(xyz, params.contract_radius, params.contract_iterations)
     if params.chunk_points and n > params.chunk_points:
         labels = np.empty(n, np.int64)
@@ -213,6 +221,10 @@ def cluster_branches(xyz: np.ndarray, params: NodeParams | None = None, seed: in
         labels = _split(xyz, labels, max(params.voxel_size, 2 * point_spacing(xyz)))
     else:
         _, labels = np.unique(labels, return_inverse=True)
+    return _with_centres(labels, moved)
+
+
+def _with_centres(labels: np.ndarray, moved: np.ndarray) -> BranchClusters:
     k = int(labels.max()) + 1
     counts = np.bincount(labels, minlength=k).astype(float)
     centres = np.column_stack([np.bincount(labels, weights=moved[:, d], minlength=k) for d in range(3)]) / counts[:, None]

@@ -13,6 +13,7 @@ far end of its last cluster.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -61,7 +62,7 @@ def finish_nodes(
     refine_trunk: bool = True,
     tip_nodes: bool = True,
     min_spur_length: float = 0.0,
-    place_forks: bool = True,
+    place_forks: Literal["parent_axis", "arm_meeting"] | None = "parent_axis",
 ) -> NodeSet:
     """Add the foot, junction and tip nodes (see module docstring).
 
@@ -78,8 +79,10 @@ def finish_nodes(
     refine_trunk, tip_nodes : bool
     min_spur_length : float
         Side spurs (leaf chains off a branch fork) shorter than this are folded into the fork, m.
-    place_forks : bool
-        Move each branch fork to where its side branch's axis meets its parent's axis.
+    place_forks : {"parent_axis", "arm_meeting"} or None
+        Move each branch fork to where its side branches' axes meet the parent's axis (for k-means
+        clusters, whose centres lie off the axis near a fork), or to where the axes of all its arms
+        meet (for geodesic slices, which fork beyond the real fork); None leaves them.
 
     Returns
     -------
@@ -130,6 +133,8 @@ def finish_nodes(
             s = int(parent[b])
             mu = junction_height(trunk, centres[b], _direction(int(b), centres, children, points))
             lo, hi = t_slice[s] - 2 * height, t_slice[s] + 2 * height
+            if s == n_trunk - 1:
+                hi = trunk.top  # the stem may go on above its last slice to where it divides (stem_top)
             mu = float(np.clip(mu, max(lo, t_foot), min(hi, trunk.top)))
             for tj, jid in junctions:
                 if abs(tj - mu) < _MERGE_JUNCTIONS:
@@ -174,8 +179,10 @@ def finish_nodes(
 
     if min_spur_length > 0:
         _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_length)
-    if place_forks:
-        xyz = _place_forks(xyz, parent, in_tree, is_trunk, points)
+    if place_forks == "parent_axis":
+        xyz = _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points)
+    elif place_forks == "arm_meeting":
+        xyz = _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points)
     if tip_nodes:
         xyz, parent, is_trunk, leading, radius, points, in_tree = _add_tips(
             clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree
@@ -204,7 +211,7 @@ def _closest_on_first(p, u, q, v):
     return float((b * (w @ v) - (w @ u)) / (1 - b * b))
 
 
-def _place_forks(xyz, parent, in_tree, is_trunk, points, reach: float = 0.2):
+def _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points, reach: float = 0.2):
     """Each branch fork moved to where its side branches' axes meet the parent's axis.
 
     A fork node is the centre of whichever cluster holds the fork, up to half a cluster (several
@@ -255,6 +262,70 @@ def _place_forks(xyz, parent, in_tree, is_trunk, points, reach: float = 0.2):
         s0 = float((xyz[f] - a) @ u)
         s = float(np.clip(np.median(offsets), s0 - reach, s0 + reach))
         out[f] = a + s * u
+    return out
+
+
+def _arm(f, first, step, xyz, near: float, far: float):
+    """Positions along one arm of fork f (the path ``first``, ``step(first)``, ...) between ``near`` and ``far`` m from f."""
+    pts, cur, length, prev = [], first, 0.0, f
+    while cur is not None and length <= far:
+        length += float(np.linalg.norm(xyz[cur] - xyz[prev]))
+        if near <= length <= far:
+            pts.append(xyz[cur])
+        prev, cur = cur, step(cur)
+    return np.asarray(pts)
+
+
+def _meeting_point(lines):
+    """Least-squares point closest to all lines (point, unit direction); None when they are near parallel."""
+    a, b = np.zeros((3, 3)), np.zeros(3)
+    for p, v in lines:
+        m = np.eye(3) - np.outer(v, v)
+        a += m
+        b += m @ p
+    if np.linalg.cond(a) > 1e3:
+        return None
+    return np.linalg.solve(a, b)
+
+
+def _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points, reach: float = 0.35, near: float = 0.02, parent_near: float = 0.06):
+    """Each branch fork moved to where the axes of its arms meet.
+
+    A fork node is the centre of whichever cluster or slice holds the fork: beyond it along the
+    parent and pulled towards the side branch, whose base points it shares. Each arm (the parent
+    upstream, every child down its heaviest path) has an axis: the principal line of its nodes
+    between ``near`` and ``reach`` from the node, past the mixed region. The fork goes to the point
+    nearest to all arm axes in the least-squares sense, when that is at most ``reach`` from where it was.
+    """
+    n = len(parent)
+    members = in_tree & (parent >= 0)
+    children = [[] for _ in range(n)]
+    for c in np.nonzero(members)[0]:
+        children[parent[c]].append(int(c))
+    weight = points.astype(float).copy()
+    order = depth_order(parent, in_tree & ~is_trunk)
+    for v in order[::-1]:
+        if parent[v] >= 0:
+            weight[parent[v]] += weight[v]
+    heaviest = lambda v: max(children[v], key=lambda c: (weight[c], -c)) if children[v] else None  # noqa: E731
+    up = lambda v: int(parent[v]) if parent[v] >= 0 else None  # noqa: E731
+    out = xyz.copy()
+    for f in np.nonzero(in_tree & ~is_trunk)[0]:
+        if len(children[f]) < 2 or parent[f] < 0:
+            continue
+        lines = []
+        for first, step, lo in [(up(int(f)), up, parent_near)] + [(c, heaviest, near) for c in children[f]]:
+            arm = _arm(int(f), first, step, xyz, lo, reach + lo - near)
+            if len(arm) < 2:
+                continue
+            centre = arm.mean(axis=0)
+            v = np.linalg.svd(arm - centre, full_matrices=False)[2][0]
+            lines.append((centre, v))
+        if len(lines) < 2:
+            continue
+        x = _meeting_point(lines)
+        if x is not None and np.linalg.norm(x - xyz[f]) <= reach:
+            out[f] = x
     return out
 
 
