@@ -2,17 +2,21 @@
 
 Trees: seeds from 1000 on (training uses seeds below 1000), 100k-1M points, tilt 0-10 deg, hole rates
 0.1-0.5, with and without colour. Every tree is scored by :func:`treeskel.evaluate.evaluate` against its
-fork-only reference graph and its true labels, in up to four settings:
+fork-only reference graph and its true labels, in these settings:
 
 - ``oracle``: stages 1-6 replaced by the truth (:mod:`treeskel.oracle`), default stages 7-10.
-- ``oracle-paper``: the same with the paper's behaviour of stages 7-10 (no crown-base detection, no
-  contraction or cluster splitting, min-distance Dijkstra weights, no hole bridging, no node refinement).
+- ``oracle-kmeans``: the same with the k-means branch nodes instead of the geodesic level sets (with
+  the improvements that go with k-means: contraction, cluster splitting, 15 cm spur folding).
+- ``oracle-paper``: the paper's behaviour of stages 7-10 (:meth:`PipelineParams.paper`: k-means, no
+  crown-base detection, no contraction or cluster splitting, min-distance Dijkstra weights, no hole
+  bridging, no node refinement).
 - ``oracle-nobridge``: default stages 7-10 without hole bridging (the gain of bridging alone).
 - ``full``: ``treeskel.pipeline.run`` with the trained models (skipped without models).
+- ``full-kmeans``: the same with k-means branch nodes (not run unless asked for).
 
 Usage::
 
-    .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-paper,oracle-nobridge,full]
+    .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -35,12 +39,7 @@ from treeskel.params import PipelineParams  # noqa: E402
 from treeskel.pipeline import run, skeletonise  # noqa: E402
 from treeskel.synth import SynthParams, make_tree  # noqa: E402
 
-PAPER_BEHAVIOUR = {
-    "trunk": {"crown_ring_width": 0, "refine_nodes": False},
-    "nodes": {"split_disconnected": False, "contract_radius": 0, "chunk_points": 0},
-    "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
-              "min_spur_length": 0},
-}
+KMEANS = {"nodes": {"method": "kmeans"}, "graph": {"min_spur_length": 0.15}}
 METRICS = ("nodes", "edges", "length_weighted", "point_OA", "rest", "ground_tree", "major_minor")
 PAPER = {"nodes": 81.03, "edges": 70.59, "length_weighted": 74.48, "point_OA": 95.19, "ground_tree": 97.35,
          "major_minor": 97.28}
@@ -80,22 +79,23 @@ def fmt(v) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trees", type=int, default=8, help="number of trees (8-10)")
-    ap.add_argument("--settings", default="oracle,oracle-paper,oracle-nobridge,full")
+    ap.add_argument("--settings", default="oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full")
     ap.add_argument("--models", help="model directory (default: the installed default models)")
     ap.add_argument("--scale", type=float, default=1.0, help="multiply every tree's point count (quick runs)")
     ap.add_argument("--json", help="write all scores here")
     args = ap.parse_args(argv)
     settings = args.settings.split(",")
     models = None
-    if "full" in settings:
+    if any(s.startswith("full") for s in settings):
         if args.models:
             models = modelstore.load(args.models)
         elif modelstore.exists():
             models = modelstore.load_default()
         else:
             print("no models: skipping the full pipeline (run `treeskel train`)", file=sys.stderr)
-            settings.remove("full")
-    params = {"oracle": PipelineParams(), "oracle-paper": PipelineParams.model_validate(PAPER_BEHAVIOUR),
+            settings = [s for s in settings if not s.startswith("full")]
+    params = {"oracle": PipelineParams(), "oracle-paper": PipelineParams.paper(),
+              "oracle-kmeans": PipelineParams.model_validate(KMEANS), "full-kmeans": PipelineParams.model_validate(KMEANS),
               "oracle-nobridge": PipelineParams.model_validate({"graph": {"bridge_holes": False}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
         pre = oracle_preprocess(tree) if any(s.startswith("oracle") for s in settings) else None
         for s in settings:
             t = time.perf_counter()
-            if s == "full":
+            if s.startswith("full"):
                 result = run(tree.cloud, params[s], models=models)
             else:
                 result = skeletonise(tree.cloud, pre, params[s])

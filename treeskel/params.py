@@ -190,7 +190,7 @@ class NodeParams(BaseModel):
     )
     contract_iterations: int = Field(3, ge=0, le=20, description="Neighbourhood-mean steps of the contraction.")
     method: Literal["kmeans", "level_sets"] = Field(
-        "kmeans",
+        "level_sets",
         description="'kmeans': the paper's k-means clusters; 'level_sets': slices of equal geodesic distance from the "
         "trunk, split into connected pieces, so nodes fork where the branches part (treeskel/stages/level_sets.py).",
     )
@@ -244,9 +244,10 @@ class GraphParams(BaseModel):
         True, description="Give every branch end a node at the far end of its last cluster (False: cluster centres only, the paper)."
     )
     min_spur_length: float = Field(
-        0.15, ge=0, le=2,
+        0.10, ge=0, le=2,
         description="Side spurs (leaf chains off a branch fork) shorter than this are folded into their fork, m: a "
-        "cluster on the flank of a branch hanging off the path is a false fork (0: keep, the paper's behaviour).",
+        "node on the flank of a branch hanging off the path is a false fork (0: keep, the paper's behaviour; dev trees: "
+        "0.10 for level-set nodes, 0.15 for k-means clusters).",
     )
 
 
@@ -432,3 +433,23 @@ class PipelineParams(BaseModel):
     graph: GraphParams = Field(default_factory=GraphParams)
     geometry: GeometryParams = Field(default_factory=GeometryParams)
     pruning: PruningParams = Field(default_factory=PruningParams)
+
+    @classmethod
+    def paper(cls) -> PipelineParams:
+        """The method paper's behaviour of stages 7-10: k-means nodes, min-distance Dijkstra, none of the
+        improvements (crown-base detection, contraction, cluster splitting, hole bridging, node refinement).
+
+        Examples
+        --------
+        >>> PipelineParams.paper().nodes.method, PipelineParams.paper().graph.bridge_holes
+        ('kmeans', False)
+        """
+        return cls.model_validate(PAPER_BEHAVIOUR)
+
+
+PAPER_BEHAVIOUR = {
+    "trunk": {"crown_ring_width": 0, "refine_nodes": False},
+    "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0},
+    "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
+              "min_spur_length": 0},
+}

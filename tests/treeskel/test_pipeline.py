@@ -39,14 +39,7 @@ def test_oracle_preprocessing_meets_accuracy_floors(small_tree):
 @pytest.mark.slow
 def test_improvements_beat_the_paper_setting(small_tree):
     pre = oracle_preprocess(small_tree)
-    paper = PipelineParams.model_validate(
-        {
-            "trunk": {"crown_ring_width": 0, "refine_nodes": False},
-            "nodes": {"split_disconnected": False, "contract_radius": 0, "chunk_points": 0},
-            "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0,
-                      "tip_nodes": False, "min_spur_length": 0},
-        }
-    )
+    paper = PipelineParams.paper()
     scores = []
     for p in (paper, PipelineParams()):
         r = skeletonise(small_tree.cloud, pre, p)
