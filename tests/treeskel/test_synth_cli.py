@@ -24,7 +24,12 @@ def test_synth_writes_cloud_and_truth(tmp_path, ext):
     tree = make_tree(SynthParams(seed=4, n_points=12_000, offset=UTM_OFFSET, tilt_deg=3.0))
     assert np.abs(cloud.xyz - tree.cloud.xyz).max() < 1e-3
     assert np.array_equal(cloud.rgb, tree.cloud.rgb)
-    assert truth.reference == tree.reference
+    # Same graph; positions and lengths to within float noise (the last bit differs between CPUs' maths libraries).
+    ref, made = truth.reference, tree.reference
+    assert [(n.id, n.kind, n.leading_branch) for n in ref.nodes] == [(n.id, n.kind, n.leading_branch) for n in made.nodes]
+    assert [(e.source, e.target) for e in ref.edges] == [(e.source, e.target) for e in made.edges]
+    assert np.allclose([n.xyz for n in ref.nodes], [n.xyz for n in made.nodes], rtol=0, atol=1e-9)
+    assert np.allclose([e.length for e in ref.edges], [e.length for e in made.edges], rtol=0, atol=1e-9)
     assert truth.info["params"]["offset"] == list(UTM_OFFSET)
 
 
@@ -68,6 +73,11 @@ def test_bundled_example_is_what_its_readme_command_makes():
     tree = make_tree(SynthParams(seed=2026, n_points=150_000))
     truth = load_truth(ex / "orchard-tree.truth")
     assert np.array_equal(truth.labels, tree.labels), "regenerate examples/ with the command in examples/README.md"
-    assert truth.reference == tree.reference
+    # Same graph; positions and lengths to within float noise (the last bit differs between CPUs' maths libraries).
+    ref, made = truth.reference, tree.reference
+    assert [(n.id, n.kind, n.leading_branch) for n in ref.nodes] == [(n.id, n.kind, n.leading_branch) for n in made.nodes]
+    assert [(e.source, e.target) for e in ref.edges] == [(e.source, e.target) for e in made.edges]
+    assert np.allclose([n.xyz for n in ref.nodes], [n.xyz for n in made.nodes], rtol=0, atol=1e-9)
+    assert np.allclose([e.length for e in ref.edges], [e.length for e in made.edges], rtol=0, atol=1e-9)
     cloud = read(ex / "orchard-tree.laz")
     assert np.abs(cloud.xyz - tree.cloud.xyz).max() < 1e-4

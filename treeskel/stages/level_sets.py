@@ -25,7 +25,6 @@ from scipy.spatial import cKDTree
 from treeskel.params import NodeParams
 
 
-
 def neighbour_graph(xyz: np.ndarray, link: float, k: int) -> coo_matrix:
     """Symmetric sparse graph joining every point to its ``k`` nearest neighbours within ``link``, weighted by distance."""
     n = len(xyz)
@@ -119,28 +118,12 @@ def level_set_clusters(xyz: np.ndarray, roots: np.ndarray, params: NodeParams, s
     size = np.bincount(pieces)
     big = size[pieces] >= params.level_min_points
     if big.any() and not big.all():
-        pieces = _join_small(xyz, pieces, big, level)
+        # A few points on their own are noise or a sliver of a ragged slice edge: they join the nearest piece.
+        _, near = cKDTree(xyz[big]).query(xyz[~big])
+        pieces = pieces.copy()
+        pieces[~big] = pieces[big][near]
     pieces = np.unique(pieces, return_inverse=True)[1].astype(np.int64)
     return _join_split_rings(xyz, pieces, level, r, c, link), dist
-
-
-def _join_small(xyz, pieces, big, level, k: int = 8):
-    """Points of pieces too small to be a node join the nearest big piece of their own or a next level.
-
-    A few points on their own are noise or a sliver of a ragged slice edge. The level condition
-    matters where a hole made the geodesic distance jump: the nearest big piece in space can be a
-    strand reached the long way round, and joining it would make a piece that spans half a metre of
-    distance and ties two scaffolds together. Points with no such piece among their ``k`` nearest
-    big-piece points stay a piece of their own.
-    """
-    bi, si = np.nonzero(big)[0], np.nonzero(~big)[0]
-    _, near = cKDTree(xyz[bi]).query(xyz[si], k=min(k, len(bi)))
-    near = bi[near.reshape(len(si), -1)]
-    ok = np.abs(level[near] - level[si, None]) <= 1
-    has = ok.any(axis=1)
-    pieces = pieces.copy()
-    pieces[si[has]] = pieces[near[np.arange(len(si)), np.argmax(ok, axis=1)][has]]
-    return pieces
 
 
 def _centres_and_extents(xyz, pieces, k):
@@ -173,10 +156,10 @@ def _join_split_rings(xyz, pieces, level, r, c, link, rounds: int = 50):
         # Each child's first parent against every other parent of it.
         head = pairs[np.maximum.accumulate(np.where(first, np.arange(len(pairs)), 0)), 1]
         a, b = head[~first], pairs[~first, 1]
-        centre, extent = _centres_and_extents(xyz, pieces, k)
-        close = np.linalg.norm(centre[a] - centre[b], axis=1) <= extent[a] + extent[b] + link
         if len(a) == 0:
             break
+        centre, extent = _centres_and_extents(xyz, pieces, k)
+        close = np.linalg.norm(centre[a] - centre[b], axis=1) <= extent[a] + extent[b] + link
         if not close.any():
             break
         a, b = a[close], b[close]
@@ -186,4 +169,3 @@ def _join_split_rings(xyz, pieces, level, r, c, link, rounds: int = 50):
             break
         pieces = new[pieces]
     return np.unique(pieces, return_inverse=True)[1].astype(np.int64)
-
