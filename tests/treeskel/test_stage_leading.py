@@ -52,3 +52,20 @@ def test_depth_order_puts_parents_first():
     order = depth_order(parent, np.ones(6, bool))
     pos = {v: i for i, v in enumerate(order)}
     assert all(pos[parent[v]] < pos[v] for v in range(1, 6))
+
+
+def test_the_stem_is_followed_through_a_junction_node_pulled_off_its_axis():
+    # Trunk slices 0-1 up z. Above the top slice the stem goes on: 2 (on the axis), then 3, the node
+    # holding scaffold 5's base (its centre pulled 12 cm off the axis), then 4 on the axis again,
+    # which divides into scaffolds 6 and 7.
+    parent = np.array([-1, 0, 1, 2, 3, 3, 4, 4])
+    centres = np.array([[0, 0, 0], [0, 0, 0.5], [0, 0, 0.6], [0.12, 0, 0.7], [0, 0, 0.8], [0.4, 0, 0.9],
+                        [-0.3, 0, 1.1], [0.1, 0.3, 1.1]], float)
+    points = np.array([0, 0, 50, 50, 50, 300, 300, 300])
+    in_stem = np.array([True, True, True, False, True, False, False, False])
+    lb = find_leading_branches(parent, np.ones(8, bool), 2, centres, points, NO_ADJ, merge_small=0.0,
+                               split_share=0.15, split_reach=0.5, in_stem=in_stem)
+    # Three leading branches, not one: the stem up to the last division is trunk.
+    assert len(lb.base_nodes) == 3
+    assert len({int(lb.branch_of_node[k]) for k in (5, 6, 7)}) == 3
+    assert lb.stem_top == 4

@@ -245,7 +245,11 @@ def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, s
             chain, cur, length = [b], b, 0.0
             while True:
                 big = [c for c in kids[cur] if weight[c] >= share * weight[cur]]
-                if len(big) != 1 or length >= reach or not in_stem[big[0]]:
+                # A node holding a scaffold's base has its centre pulled off the axis: it still counts as
+                # stem when the stem goes on inside the tube right after it.
+                if len(big) != 1 or length >= reach or not (
+                    in_stem[big[0]] or any(in_stem[g] for g in kids[big[0]])
+                ):
                     break
                 length += float(np.linalg.norm(centres[big[0]] - centres[cur]))
                 cur = big[0]
