@@ -69,3 +69,15 @@ def test_the_stem_is_followed_through_a_junction_node_pulled_off_its_axis():
     assert len(lb.base_nodes) == 3
     assert len({int(lb.branch_of_node[k]) for k in (5, 6, 7)}) == 3
     assert lb.stem_top == 4
+
+
+def test_the_first_node_above_the_trunk_may_be_the_off_axis_junction():
+    # Node 2, right above the top slice, holds scaffold 4's base; the stem goes on at 3 and divides into 5, 6.
+    parent = np.array([-1, 0, 1, 2, 2, 3, 3])
+    centres = np.array([[0, 0, 0], [0, 0, 0.5], [0.14, 0, 0.6], [0, 0, 0.75], [0.4, 0, 0.7], [-0.3, 0, 1.0],
+                        [0.1, 0.3, 1.0]], float)
+    points = np.array([0, 0, 50, 50, 300, 300, 300])
+    in_stem = np.array([True, True, False, True, False, False, False])
+    lb = find_leading_branches(parent, np.ones(7, bool), 2, centres, points, NO_ADJ, merge_small=0.0,
+                               split_share=0.15, split_reach=0.5, in_stem=in_stem)
+    assert len({int(lb.branch_of_node[k]) for k in (4, 5, 6)}) == 3

@@ -237,19 +237,20 @@ def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, s
             return best
         top_slice = max(carrying)
         changed = False
+        def stem_like(v):
+            # A node holding a scaffold's base has its centre pulled off the axis: it still counts as
+            # stem when the stem goes on inside the tube right after it.
+            return in_stem[v] or any(in_stem[g] for g in kids[v])
+
         for b in kids[top_slice]:
-            if not in_stem[b]:
+            if not stem_like(b):
                 continue
             # Follow the heaviest child up the stem; small side children (stubs, misclassified twigs)
             # do not end the walk.
             chain, cur, length = [b], b, 0.0
             while True:
                 big = [c for c in kids[cur] if weight[c] >= share * weight[cur]]
-                # A node holding a scaffold's base has its centre pulled off the axis: it still counts as
-                # stem when the stem goes on inside the tube right after it.
-                if len(big) != 1 or length >= reach or not (
-                    in_stem[big[0]] or any(in_stem[g] for g in kids[big[0]])
-                ):
+                if len(big) != 1 or length >= reach or not stem_like(big[0]):
                     break
                 length += float(np.linalg.norm(centres[big[0]] - centres[cur]))
                 cur = big[0]
