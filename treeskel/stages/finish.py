@@ -211,6 +211,26 @@ def _closest_on_first(p, u, q, v):
     return float((b * (w @ v) - (w @ u)) / (1 - b * b))
 
 
+def _walkers(parent, in_tree, is_trunk, points):
+    """Children lists, and the steps to a node's heaviest child (by points carried) and to its parent (None at an end)."""
+    members = in_tree & (parent >= 0)
+    children = [[] for _ in range(len(parent))]
+    for c in np.nonzero(members)[0]:
+        children[parent[c]].append(int(c))
+    weight = points.astype(float).copy()
+    for v in depth_order(parent, in_tree & ~is_trunk)[::-1]:
+        if parent[v] >= 0:
+            weight[parent[v]] += weight[v]
+
+    def heaviest(v):
+        return max(children[v], key=lambda c: (weight[c], -c)) if children[v] else None
+
+    def up(v):
+        return int(parent[v]) if parent[v] >= 0 else None
+
+    return children, heaviest, up
+
+
 def _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points, reach: float = 0.2):
     """Each branch fork moved to where its side branches' axes meet the parent's axis.
 
@@ -220,18 +240,7 @@ def _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points, reach: float
     ``reach``; the fork goes to their closest approach on the parent axis, at most ``reach`` from
     where it was.
     """
-    n = len(parent)
-    members = in_tree & (parent >= 0)
-    children = [[] for _ in range(n)]
-    for c in np.nonzero(members)[0]:
-        children[parent[c]].append(int(c))
-    weight = points.astype(float).copy()
-    order = depth_order(parent, in_tree & ~is_trunk)
-    for v in order[::-1]:
-        if parent[v] >= 0:
-            weight[parent[v]] += weight[v]
-    heaviest = lambda v: max(children[v], key=lambda c: (weight[c], -c)) if children[v] else None  # noqa: E731
-    up = lambda v: int(parent[v]) if parent[v] >= 0 else None  # noqa: E731
+    children, heaviest, up = _walkers(parent, in_tree, is_trunk, points)
     out = xyz.copy()
     for f in np.nonzero(in_tree & ~is_trunk)[0]:
         if len(children[f]) < 2 or parent[f] < 0:
@@ -297,18 +306,7 @@ def _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points, reach: float =
     between ``near`` and ``reach`` from the node, past the mixed region. The fork goes to the point
     nearest to all arm axes in the least-squares sense, when that is at most ``reach`` from where it was.
     """
-    n = len(parent)
-    members = in_tree & (parent >= 0)
-    children = [[] for _ in range(n)]
-    for c in np.nonzero(members)[0]:
-        children[parent[c]].append(int(c))
-    weight = points.astype(float).copy()
-    order = depth_order(parent, in_tree & ~is_trunk)
-    for v in order[::-1]:
-        if parent[v] >= 0:
-            weight[parent[v]] += weight[v]
-    heaviest = lambda v: max(children[v], key=lambda c: (weight[c], -c)) if children[v] else None  # noqa: E731
-    up = lambda v: int(parent[v]) if parent[v] >= 0 else None  # noqa: E731
+    children, heaviest, up = _walkers(parent, in_tree, is_trunk, points)
     out = xyz.copy()
     for f in np.nonzero(in_tree & ~is_trunk)[0]:
         if len(children[f]) < 2 or parent[f] < 0:
