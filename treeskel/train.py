@@ -32,6 +32,9 @@ from treeskel.params import PipelineParams
 
 FIRST_EVALUATION_SEED = 1000
 DEFAULT_TREES = 12
+#: Bumped whenever the training rows or targets change: ``treeskel train --if-missing`` retrains
+#: synthetic models of an older version. 2: fringe-dominated voxels are minor targets.
+TRAINING_VERSION = 2
 
 
 def synthetic_tree(seed: int, points: tuple[int, int] = (80_000, 1_200_000)):
@@ -69,8 +72,7 @@ def training_rows(
     rows from the points that are not ground; the branch rows from the tree wood (trunk, minor,
     leading, unassigned), with features computed on what that stage sees at run time (wood, plus
     the fringe noise when the cloud has no colour, after outlier removal, with the trunk cylinder),
-    as voxel rows when ``params.branches.predict_voxel`` is set (target: the majority class of the
-    voxel's wood). Target 1 is ground, noise and major respectively.
+    as voxel rows when ``params.branches.predict_voxel`` is set (target: at least half of the voxel's points are major wood). Target 1 is ground, noise and major respectively.
     """
     from treeskel.stages import branch_classifier, colour_noise, features, ground_filter, outliers
     from treeskel.stages.cylinder import fit_trunk
@@ -109,13 +111,13 @@ def training_rows(
             normalise_counts=params.branches.normalise_counts,
         )
         Xv, inverse = branch_classifier.voxel_rows(xyz[ctx], X, params.branches.predict_voxel)
-        wood = L.is_tree(lab[ctx]).astype(np.float64)
-        n_wood = np.bincount(inverse, weights=wood, minlength=len(Xv))
-        n_major = np.bincount(inverse, weights=wood * L.is_major(lab[ctx]), minlength=len(Xv))
-        valid = np.flatnonzero(n_wood > 0)
-        yv = (n_major[valid] >= 0.5 * n_wood[valid]).astype(np.int8)
-        pick = _cap(rng, len(valid), rows_per_tree)
-        rows["branches"] = (Xv[valid[pick]], yv[pick])
+        # Target: at least half of the voxel's points are major wood. Voxels of fringe alone, and
+        # voxels the fringe outnumbers the wood in, are minor: at run time their points take the
+        # voxel's class, and fringe taken for major wood grows false nodes and links between
+        # branches (held-out trees without colour lost up to 20 points of node matching to it).
+        yv = branch_classifier.voxel_targets(inverse, L.is_major(lab[ctx]))
+        pick = _cap(rng, len(yv), rows_per_tree)
+        rows["branches"] = (Xv[pick], yv[pick])
     return rows
 
 
@@ -221,6 +223,7 @@ def train(
         version = f"{FORMAT_VERSION}.{features.FEATURES_VERSION}-{kind}{len(rows[role])}-s{seed}"
         meta = {
             "features_version": features.FEATURES_VERSION,
+            "training_version": TRAINING_VERSION,
             "training": {
                 "source": sources[role],
                 "trees": len(rows[role]),

@@ -10,7 +10,7 @@ from treeskel import modelstore
 from treeskel.cli import train as train_cli
 from treeskel.errors import ModelError, ParameterError
 from treeskel.params import PipelineParams
-from treeskel.train import FIRST_EVALUATION_SEED, train
+from treeskel.train import FIRST_EVALUATION_SEED, TRAINING_VERSION, train
 
 TINY = PipelineParams.model_validate(
     {"branches": {"n_estimators": 3}, "ground_filter": {"n_estimators": 3}, "colour_noise": {"n_estimators": 3}}
@@ -119,9 +119,16 @@ def test_cli_if_missing_retrains_outdated(trained, tmp_path):
     for f in d.iterdir():
         (old / f.name).write_bytes(f.read_bytes())
     meta = json.loads((old / "branches.json").read_text())
+    assert meta["training_version"] == TRAINING_VERSION
+    del meta["training_version"]  # models trained before the fringe targets
+    (old / "branches.json").write_text(json.dumps(meta))
+    assert "older training recipe" in _unusable(old)
+    meta["training_version"] = TRAINING_VERSION
     meta["feature_names"] = ["something_else"]
     (old / "branches.json").write_text(json.dumps(meta))
     assert "other features" in _unusable(old)
     meta["format_version"] = 0
     (old / "branches.json").write_text(json.dumps(meta))
     assert "format" in _unusable(old)
+
+

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from treeskel import modelstore
-from treeskel.train import DEFAULT_TREES, FIRST_EVALUATION_SEED, train
+from treeskel.train import DEFAULT_TREES, FIRST_EVALUATION_SEED, TRAINING_VERSION, train
 
 DESCRIPTION = f"""\
 Train the three random forests the pipeline needs (ground/tree, colour noise, major/minor branches)
@@ -63,8 +63,12 @@ def _unusable(directory: Path) -> str | None:
     expected = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
                 "branches": features.feature_names(PipelineParams().branches.normalise_counts)}  # fmt: skip
     for role in modelstore.ROLES:
-        if tuple(getattr(ms, role).feature_names) != tuple(expected[role]):
+        model = getattr(ms, role)
+        if tuple(model.feature_names) != tuple(expected[role]):
             return f"the {role} model was trained on other features"
+        synthetic = model.metadata.get("training", {}).get("source") == "synthetic"
+        if synthetic and model.metadata.get("training_version", 1) < TRAINING_VERSION:
+            return f"the {role} model was trained by an older training recipe (version {model.metadata.get('training_version', 1)})"
     return None
 
 

@@ -9,8 +9,8 @@ By default the forest classifies voxels of ``predict_voxel`` (2 cm) instead: eac
 the mean of its points' features and every point takes its voxel's class. On held-out synthetic
 trees this is both about 15 times faster and slightly more accurate than per-point classification
 (averaging smooths the features; see ``bench/bench_classifiers.py``); ``predict_voxel = 0``
-classifies every point as in the paper. Training uses the same rows (voxel means, the voxel's
-majority class) as classification.
+classifies every point as in the paper. Training uses the same rows (voxel means; target: most of the
+voxel's points are major wood, fringe included) as classification.
 
 Examples
 --------
