@@ -27,6 +27,7 @@ Scores
 Usage::
 
     python bench/bench_pruning.py [--seeds 2100-2111] [--points 200000] [--mode truth,skeleton,pipeline]
+        [--profile meadow_high_stem] [--set '{"min_slenderness": 0}']
 """
 
 from __future__ import annotations
@@ -260,9 +261,10 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=200_000)
     ap.add_argument("--mode", default="truth,skeleton", help="comma list of truth, skeleton, pipeline")
     ap.add_argument("--profile", default="meadow_high_stem")
+    ap.add_argument("--set", default="{}", help='overrides of the profile, JSON, e.g. \'{"min_slenderness": 0}\'')
     ap.add_argument("--dump", default=None, help="directory to write each measured graph and the truth to")
     args = ap.parse_args(argv)
-    params = PruningParams(profile=args.profile)
+    params = PruningParams.model_validate({"profile": args.profile} | json.loads(args.set))
     modes = args.mode.split(",")
     rows: dict[str, list[dict]] = {m: [] for m in modes}
     for seed in parse_seeds(args.seeds):

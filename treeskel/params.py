@@ -296,7 +296,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # A meadow high-stem tree (Oeschberg-type crown: a stem of 1.6-1.8 m, a leader and 3-4 scaffolds):
     # scaffolds are meant to be thick, cuts are kept small, old trees are rejuvenated over years.
     "meadow_high_stem": dict(
-        min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
+        min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, competing_min_reach_share=0.5, codominant_min_ratio=0.8, codominant_min_order=2,
         inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
@@ -308,7 +308,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # A central-leader (spindle / slender-spindle) tree: one dominant leader, every branch on it
     # well under half its diameter, smaller cuts, a lighter season.
     "central_leader": dict(
-        min_diameter=0.01, min_branch_length=0.15, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
+        min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, competing_min_reach_share=0.5, codominant_min_ratio=0.75, codominant_min_order=1,
         inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
@@ -354,6 +354,7 @@ class PruningParams(BaseModel):
     )
     min_diameter: float | None = _pf(0, 1, "Branches thinner at the cut are left alone, m (1 cm: below that the skeleton is unreliable and it is hand pruning).")
     min_branch_length: float | None = _pf(0, 10, "Side pieces reaching less far than this are not judged, m (a k-means cluster on the parent's bark or a stub, not a branch a pruner would cut).")
+    min_slenderness: float | None = _pf(0, 100, "Laterals whose axis is shorter than this many base diameters are not judged (8: a piece only a few diameters long is a knob, a stub or the parent's own wood split off at a fork in the graph; its direction and crotch angle are not measurable).")
     max_cut_diameter: float | None = _pf(0, 2, "No cut wider than this is proposed, m (large wounds on apple heal badly and decay: about 10 cm on old meadow trees, less on intensive ones).")
     collar_offset: float | None = _pf(0, 0.3, "Cut this far outside the parent's bark, m (Shigo: just outside the branch collar, 1-3 cm).")
     season_cap_share: float | None = _pf(0, 1, "Largest share of the crown's wood volume removed in one season (extension guidance: a quarter; a fifth on intensive trees).")

@@ -268,3 +268,20 @@ def test_implausible_forks_are_not_judged():
     report = find_candidates(b.graph(), PruningParams(rules=("hanger",)))
     assert not any(side[0] in c.removed_nodes for c in report.candidates)
     assert any("implausible" in w for w in report.warnings)
+
+
+def test_stubby_laterals_are_not_judged():
+    # a "hanger" 15 cm long and 7 cm thick off a scaffold: a knob or the parent's wood split off at a
+    # fork, not a branch whose direction can be judged
+    b, sc = scaffold_tree()
+    stub = b.branch(b.along(sc[0], 0.8), elevation=-50, azimuth=20, length=0.15, r0=0.035, r1=0.034, leading=1)
+    report = find_candidates(b.graph(), PruningParams(rules=("hanger",), min_branch_length=0.05))
+    assert not any(stub[0] in c.removed_nodes for c in report.candidates)
+    assert any("min_slenderness" in w for w in report.warnings)
+    judged = find_candidates(b.graph(), PruningParams(rules=("hanger",), min_branch_length=0.05, min_slenderness=0))
+    assert any(stub[0] in c.removed_nodes for c in judged.candidates)
+    # a real hanger, thinner and four times as long, is judged at the default
+    b, sc = scaffold_tree()
+    long = b.branch(b.along(sc[0], 0.8), elevation=-50, azimuth=20, length=0.6, r0=0.02, r1=0.012, leading=1)
+    report = find_candidates(b.graph(), PruningParams(rules=("hanger",)))
+    assert any(long[0] in c.removed_nodes for c in report.candidates)

@@ -101,6 +101,11 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
             # judged. A real downward parent is a hanger, whose own cut removes everything on it.
             skipped += 1
             continue
+        if lat.axis_length < p.min_slenderness * lat.base_diameter:
+            # direction, crotch angle and diameter ratio of a piece a few diameters long come from
+            # the fork's own geometry, not from a branch
+            skipped += 1
+            continue
         if lat.ratio > MAX_PLAUSIBLE_RATIO:
             # much thicker than its parent: against the pipe model, the graph runs the wrong way here
             skipped += 1
@@ -113,7 +118,8 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
     warnings: list[str] = []
     if skipped:
         warnings.append(f"{skipped} branch(es) not judged: the graph around their fork is implausible (the parent "
-                        "runs downward into it, or is much thinner than the branch)")
+                        "runs downward into it, or is much thinner than the branch, or the branch is shorter than min_slenderness "
+                        "diameters)")
     # A cut inside a branch that is cut anyway is redundant: keep the one nearest the trunk.
     fired = sorted(hits)
     removed_by = {sid: set(ctx.removed(sid)) for sid in fired}
