@@ -202,6 +202,19 @@ class NodeParams(BaseModel):
     )
     level_neighbours: int = Field(10, ge=2, le=64, description="With 'level_sets': neighbours linked per point.")
     level_min_points: int = Field(10, ge=1, le=10_000, description="With 'level_sets': smaller pieces join the nearest piece.")
+    halo_ratio: float = Field(
+        1.5, ge=0, le=10,
+        description="Major points whose mean distance to their halo_neighbours nearest wood points is over this times "
+        "the median of their neighbours' own (a sparse halo: the photogrammetric fringe off thin wood, mostly in clouds "
+        "without colour) build no node; they take the nearest skeleton point's label within graph.max_gap, else noise. "
+        "0: every major point builds nodes (paper).",
+    )
+    halo_neighbours: int = Field(8, ge=2, le=64, description="Neighbours of the halo test.")
+    halo_offset: float = Field(
+        0.5, ge=0, le=10,
+        description="A halo point must also lie off the plane of its halo_neighbours by more than this times its mean "
+        "distance to them (bark at the edge of a hole is sparse too, but lies in its neighbours' surface); 0: no plane test.",
+    )
 
 
 class GraphParams(BaseModel):
@@ -438,7 +451,8 @@ class PipelineParams(BaseModel):
     @classmethod
     def paper(cls) -> PipelineParams:
         """The method paper's behaviour of stages 7-10: k-means nodes, min-distance Dijkstra, none of the
-        improvements (crown-base detection, contraction, cluster splitting, hole bridging, node refinement).
+        improvements (crown-base detection, halo exclusion, contraction, cluster splitting, hole bridging,
+        node refinement).
 
         Examples
         --------
@@ -450,7 +464,7 @@ class PipelineParams(BaseModel):
 
 PAPER_BEHAVIOUR = {
     "trunk": {"crown_ring_width": 0, "refine_nodes": False},
-    "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0},
+    "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0},
 }

@@ -29,6 +29,7 @@ from treeskel.schema import ModelInfo, RunReport, StageTiming, TreeGraph
 from treeskel.stages.branch_nodes import cluster_branches, point_spacing
 from treeskel.stages.finish import NodeSet, finish_nodes
 from treeskel.stages.graph import build_tree
+from treeskel.stages.halo import label_from_skeleton, sparse_halo
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
 from treeskel.stages.trunk import Cylinder, find_trunk
@@ -206,6 +207,15 @@ def skeletonise(
             f"{len(sub_labels)} subsampled: {_label_summary(sub_labels)})",
         )
 
+    # Stage 8a (before the trunk, which takes its points from the same major mask): the sparse halo.
+    wood = np.flatnonzero(on_tree)
+    halo = np.zeros(len(xyz), bool)
+    node_params = params.nodes
+    halo[wood] = sparse_halo(
+        xyz[wood], major[wood], node_params.halo_ratio, node_params.halo_neighbours, node_params.halo_offset
+    )
+    major &= ~halo
+
     # Stage 7: trunk.
     trunk = find_trunk(xyz, major, pre.cylinder, params.trunk)
     if trunk is None:
@@ -260,6 +270,7 @@ def skeletonise(
     node_code[:n_trunk] = L.TRUNK
     node_code[stub] = L.TRUNK
     sub_labels[branch_idx] = node_code[node_of_sub[branch_idx]]
+    sub_labels = label_from_skeleton(xyz, halo, sub_labels, node_of_sub >= 0, graph_params.max_gap, L.NOISE)
     labels = sub_labels[inverse]
 
     # Stub nodes are folded into their trunk node: their points count there.
@@ -290,6 +301,7 @@ def skeletonise(
         n_trunk_nodes=int(n_trunk),
         n_leading_branches=len(graph.leading_branches),
         n_hole_bridges=int(tree.bridges),
+        n_halo_points=int(halo.sum()),
         n_nodes_left_out=int((~tree.reached).sum()),
         n_segments=len(graph.segments),
         n_pruning_candidates=len(pruning.candidates),
