@@ -12,7 +12,8 @@ In the last two the graph and the pruning report are the pipeline's own: geometr
 on its own point-to-node assignment (the trunk slice or k-means cluster of each subsampled point).
 
 Seeds default to 2100-2111: none of them was looked at while the rules were written (development
-used seeds below 2000 and 2001-2005).
+used seeds below 2000 and 2001-2005) except for choosing ``min_slenderness``; 2200-2211 and
+2300-2311 are untouched.
 
 Scores
 ------
