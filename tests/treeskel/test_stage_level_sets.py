@@ -75,3 +75,26 @@ def test_no_trunk_points_still_slices_every_piece():
     xyz, _ = _fork()
     labels, dist = level_set_clusters(xyz, np.zeros((0, 3)), NodeParams())
     assert np.isfinite(dist).all() and labels.max() > 10
+
+
+def test_parent_nodes_a_fork_moved_back_past_are_folded_into_it():
+    # a parent running up the x axis; its last two nodes are the shared base of a narrow fork, and
+    # the fork node moved back to x = 0.30, behind them
+    from treeskel.stages.finish import _drop_passed_parents
+
+    before = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [0.35, 0, 0], [0.40, 0, 0], [0.45, 0, 0],
+                       [0.7, 0.05, 0], [0.7, -0.05, 0]])
+    parent = np.array([-1, 0, 1, 2, 3, 4, 5, 5])
+    after = before.copy()
+    after[5] = [0.30, 0, 0]
+    in_tree = np.ones(8, bool)
+    is_trunk = np.array([True, False, False, False, False, False, False, False])
+    points = np.full(8, 10.0)
+    _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, reach=0.35)
+    assert in_tree.tolist() == [True, True, True, False, False, True, True, True]
+    assert parent[5] == 2 and points[5] == 30 and points[3] == 0 and points.sum() == 80
+    # a fork that did not move, or moved forward, keeps its parents
+    in_tree[:] = True
+    parent = np.array([-1, 0, 1, 2, 3, 4, 5, 5])
+    _drop_passed_parents(before, before.copy(), parent, in_tree, is_trunk, np.full(8, 10.0), reach=0.35)
+    assert in_tree.all() and parent[5] == 4
