@@ -90,11 +90,12 @@ def test_parent_nodes_a_fork_moved_back_past_are_folded_into_it():
     in_tree = np.ones(8, bool)
     is_trunk = np.array([True, False, False, False, False, False, False, False])
     points = np.full(8, 10.0)
-    _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, reach=0.35)
+    children = [[1], [2], [3], [4], [5], [6, 7], [], []]
+    _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, children, reach=0.35)
     assert in_tree.tolist() == [True, True, True, False, False, True, True, True]
     assert parent[5] == 2 and points[5] == 30 and points[3] == 0 and points.sum() == 80
     # a fork that did not move, or moved forward, keeps its parents
     in_tree[:] = True
     parent = np.array([-1, 0, 1, 2, 3, 4, 5, 5])
-    _drop_passed_parents(before, before.copy(), parent, in_tree, is_trunk, np.full(8, 10.0), reach=0.35)
+    _drop_passed_parents(before, before.copy(), parent, in_tree, is_trunk, np.full(8, 10.0), children, reach=0.35)
     assert in_tree.all() and parent[5] == 4

@@ -67,8 +67,9 @@ def _unusable(directory: Path) -> str | None:
         if tuple(model.feature_names) != tuple(expected[role]):
             return f"the {role} model was trained on other features"
         synthetic = model.metadata.get("training", {}).get("source") == "synthetic"
-        if synthetic and model.metadata.get("training_version", 1) < TRAINING_VERSION:
-            return f"the {role} model was trained by an older training recipe (version {model.metadata.get('training_version', 1)})"
+        recipe = model.metadata.get("training_version", 1)
+        if synthetic and recipe < TRAINING_VERSION:
+            return f"the {role} model was trained by an older training recipe (version {recipe})"
     return None
 
 

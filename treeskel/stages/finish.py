@@ -324,11 +324,11 @@ def _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points, reach: float =
         x = _meeting_point(lines)
         if x is not None and np.linalg.norm(x - xyz[f]) <= reach:
             out[f] = x
-    _drop_passed_parents(xyz, out, parent, in_tree, is_trunk, points, reach)
+    _drop_passed_parents(xyz, out, parent, in_tree, is_trunk, points, children, reach)
     return out
 
 
-def _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, reach: float) -> None:
+def _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, children, reach: float) -> None:
     """Fold into each moved fork the parent nodes it was moved back past (in place).
 
     At a narrow fork the two arms share pieces for a while before they part; those pieces stay on the
@@ -336,17 +336,22 @@ def _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, reach
     the parent would run out past the fork and back into it. Single-child branch nodes within
     ``reach`` that lie ahead of the new position (towards the old one) give their points to the
     fork and leave the tree (a leading branch's base node, hanging from the trunk, stays).
+    ``children`` are the child lists of :func:`_walkers`; folding a chain node hands its one child
+    slot to the fork, so the counts stay right.
     """
-    n_children = np.zeros(len(parent), np.int64)
-    kids = np.nonzero(in_tree & (parent >= 0))[0]
-    np.add.at(n_children, parent[kids], 1)
-    moved = np.nonzero(in_tree & ~is_trunk & np.any(after != before, axis=1))[0]
-    for f in moved:
+
+    def passed(u: int, f: int, ahead: np.ndarray) -> bool:
+        if u < 0 or not in_tree[u] or is_trunk[u] or len(children[u]) != 1:
+            return False
+        if parent[u] < 0 or is_trunk[parent[u]]:
+            return False
+        rel = after[u] - after[f]
+        return bool(np.dot(rel, ahead) > 0 and np.linalg.norm(rel) <= reach)
+
+    for f in np.nonzero(in_tree & ~is_trunk & np.any(after != before, axis=1))[0]:
         ahead = before[f] - after[f]
         u = int(parent[f])
-        # a node hanging from the trunk stays: it is a leading branch's base
-        while (u >= 0 and in_tree[u] and not is_trunk[u] and n_children[u] == 1 and parent[u] >= 0
-               and not is_trunk[parent[u]] and np.dot(after[u] - after[f], ahead) > 0 and np.linalg.norm(after[u] - after[f]) <= reach):
+        while passed(u, f, ahead):
             points[f] += points[u]
             points[u] = 0
             in_tree[u] = False
