@@ -11,9 +11,9 @@ Three settings:
 In the last two the graph and the pruning report are the pipeline's own: geometry runs inside it
 on its own point-to-node assignment (the trunk slice or k-means cluster of each subsampled point).
 
-Seeds default to 2100-2111: none of them was looked at while the rules were written (development
-used seeds below 2000 and 2001-2005) except for choosing ``min_slenderness``; 2200-2211 and
-2300-2311 are untouched.
+Seeds default to 2100-2111. Development used seeds below 2000 and 2001-2005; ``min_slenderness``
+was chosen on 2100-2111, ``min_support`` and ``competing_min_reach`` on the false candidates of
+2100-2111, 2200-2211 and 2300-2311; 2400-2411 is untouched (docs/geometry-and-pruning.md).
 
 Scores
 ------

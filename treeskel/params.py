@@ -262,6 +262,14 @@ class GraphParams(BaseModel):
         "node on the flank of a branch hanging off the path is a false fork (0: keep, the paper's behaviour; dev trees: "
         "0.10 for level-set nodes, 0.15 for k-means clusters).",
     )
+    min_spur_support: float = Field(
+        0.1, ge=0, le=10,
+        description="Side spurs (leaf chains off a branch fork) carrying less than this share of the tree's typical "
+        "points per metre of axis and per metre of diameter are folded into their fork: a few clusters of stray twig "
+        "or fringe points strung off a branch, not a branch the scan saw (0: keep, the paper's behaviour). Development "
+        "trees, full pipeline: 0.1 / 0.2 / 0.3 gain 1.3 / 1.9 / 1.7 points of edge matching; above 0.1 real branches in "
+        "large holes go too (0.2: node matching -0.6, and -1.2 on held-out trees with perfect labels).",
+    )
 
 
 class GeometryParams(BaseModel):
@@ -309,9 +317,9 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # A meadow high-stem tree (Oeschberg-type crown: a stem of 1.6-1.8 m, a leader and 3-4 scaffolds):
     # scaffolds are meant to be thick, cuts are kept small, old trees are rejuvenated over years.
     "meadow_high_stem": dict(
-        min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
+        min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, min_support=0.4, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
-        competing_min_ratio=0.5, competing_min_order=2, competing_min_reach_share=0.5, codominant_min_ratio=0.8, codominant_min_order=2,
+        competing_min_ratio=0.5, competing_min_order=2, competing_min_reach_share=0.5, competing_min_reach=1.0, codominant_min_ratio=0.8, codominant_min_order=2,
         inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2,
         crotch_max_angle_deg=30.0, crotch_min_ratio=0.5, crotch_min_order=1,
@@ -321,9 +329,9 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # A central-leader (spindle / slender-spindle) tree: one dominant leader, every branch on it
     # well under half its diameter, smaller cuts, a lighter season.
     "central_leader": dict(
-        min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
+        min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, min_support=0.4, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
-        competing_min_ratio=0.5, competing_min_order=1, competing_min_reach_share=0.5, codominant_min_ratio=0.75, codominant_min_order=1,
+        competing_min_ratio=0.5, competing_min_order=1, competing_min_reach_share=0.5, competing_min_reach=0.5, codominant_min_ratio=0.75, codominant_min_order=1,
         inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2,
         crotch_max_angle_deg=35.0, crotch_min_ratio=0.5, crotch_min_order=1,
@@ -368,6 +376,7 @@ class PruningParams(BaseModel):
     min_diameter: float | None = _pf(0, 1, "Branches thinner at the cut are left alone, m (1 cm: below that the skeleton is unreliable and it is hand pruning).")
     min_branch_length: float | None = _pf(0, 10, "Side pieces reaching less far than this are not judged, m (a k-means cluster on the parent's bark or a stub, not a branch a pruner would cut).")
     min_slenderness: float | None = _pf(0, 100, "Laterals whose axis is shorter than this many base diameters are not judged (8: a piece only a few diameters long is a knob, a stub or the parent's own wood split off at a fork in the graph; its direction and crotch angle are not measurable).")
+    min_support: float | None = _pf(0, 10, "Laterals whose first metre carries less than this share of the tree's typical points per metre of axis and per metre of diameter are not judged (0.4: a branch the scan saw carries about as many points for its size as the rest of the tree; a few k-means clusters strung across a gap, stray twigs or a bridged hole, carry a tenth to a third; 0 turns the check off).")
     max_cut_diameter: float | None = _pf(0, 2, "No cut wider than this is proposed, m (large wounds on apple heal badly and decay: about 10 cm on old meadow trees, less on intensive ones).")
     collar_offset: float | None = _pf(0, 0.3, "Cut this far outside the parent's bark, m (Shigo: just outside the branch collar, 1-3 cm).")
     season_cap_share: float | None = _pf(0, 1, "Largest share of the crown's wood volume removed in one season (extension guidance: a quarter; a fifth on intensive trees).")
@@ -378,6 +387,7 @@ class PruningParams(BaseModel):
     competing_min_ratio: float | None = _pf(0, 2, "Competing: diameter over this share of the parent's at the junction (Gilman: under half is a well-attached branch).")
     competing_min_order: int | None = _pf(1, 20, "Competing: applied from this order (meadow trees keep thick scaffolds on the stem: 2; central leader: 1).")
     competing_min_reach_share: float | None = _pf(0, 10, "Competing and co-dominant: the branch reaches at least this share as far as the one carrying its parent on (a rival for the lead, not a stub beside it).")
+    competing_min_reach: float | None = _pf(0, 20, "Competing and co-dominant: only branches reaching at least this far beyond their fork, m (structural wood that could take over the lead: 1 m on a meadow tree, 0.5 m on a spindle; a fork of two short shoots in the outer crown is fruit wood, and at their thin tips the measured diameter ratio is mostly noise).")
     codominant_min_ratio: float | None = _pf(0, 2, "Co-dominant fork: a side child at least this share of the continuing child's diameter (neither dominates).")
     codominant_min_order: int | None = _pf(1, 20, "Co-dominant fork: applied from this order.")
     inward_min_radial_angle_deg: float | None = _pf(90, 180, "Inward: radial angle at least this, deg (180 points straight at the trunk; 135 tolerates branches along the crown surface).")
@@ -466,5 +476,5 @@ PAPER_BEHAVIOUR = {
     "trunk": {"crown_ring_width": 0, "refine_nodes": False},
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
-              "min_spur_length": 0},
+              "min_spur_length": 0, "min_spur_support": 0},
 }

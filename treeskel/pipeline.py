@@ -281,7 +281,7 @@ def skeletonise(
     nodes = finish_nodes(
         trunk, clusters, centres, lead.parent, tree.reached & ~stub, lead, radii, input_points,
         refine_trunk=params.trunk.refine_nodes, tip_nodes=params.graph.tip_nodes,
-        min_spur_length=params.graph.min_spur_length,
+        min_spur_length=params.graph.min_spur_length, min_spur_support=params.graph.min_spur_support,
         place_forks="arm_meeting" if params.nodes.method == "level_sets" else "parent_axis",
     )
     graph, new_id = _tree_graph(pre.transform, nodes, lead, labels)

@@ -7,6 +7,7 @@ import pytest
 from pydantic import ValidationError
 
 from treeskel.errors import ParameterError, TreeskelError
+from treeskel.geometry import describe
 from treeskel.params import PRUNING_PROFILES, PRUNING_RULES, PipelineParams, PruningParams
 from treeskel.pruning import find_candidates, priority
 from treeskel.pruning.examples import TreeBuilder, scaffold_tree, sprout_tree, unit_direction
@@ -285,3 +286,37 @@ def test_stubby_laterals_are_not_judged():
     long = b.branch(b.along(sc[0], 0.8), elevation=-50, azimuth=20, length=0.6, r0=0.02, r1=0.012, leading=1)
     report = find_candidates(b.graph(), PruningParams(rules=("hanger",)))
     assert any(long[0] in c.removed_nodes for c in report.candidates)
+
+
+def test_laterals_carried_by_few_points_are_not_judged():
+    # every node carries points in proportion to its bark area; a hanger strung from a tenth of that
+    # (a few clusters across a gap) is not judged, the same hanger scanned like the rest is
+    b, sc = scaffold_tree()
+    hanger = b.branch(b.along(sc[0], 0.8), elevation=-50, azimuth=20, length=0.6, r0=0.02, r1=0.012, leading=1)
+
+    def graph(share: float):
+        g = b.graph()
+        nodes = [n.model_copy(update={"n_points": int(round(20000 * 2 * np.pi * n.radius * b.step
+                                                          * (share if n.id in hanger else 1.0)))}) for n in g.nodes]
+        return describe(g.model_copy(update={"nodes": nodes, "segments": []}))
+
+    params = PruningParams(rules=("hanger",))
+    assert any(hanger[0] in c.removed_nodes for c in find_candidates(graph(1.0), params).candidates)
+    sparse = find_candidates(graph(0.1), params)
+    assert not any(hanger[0] in c.removed_nodes for c in sparse.candidates)
+    assert any("min_support" in w for w in sparse.warnings)
+    judged = find_candidates(graph(0.1), PruningParams(rules=("hanger",), min_support=0))
+    assert any(hanger[0] in c.removed_nodes for c in judged.candidates)
+
+
+def test_short_thick_forks_are_not_competing():
+    # a 0.8 m shoot 0.6 of its scaffold's diameter: a fork of shoots in the outer crown, not a rival
+    # for the lead on a meadow tree (competing_min_reach 1 m); the same shoot 1.2 m long is
+    short = lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=40, azimuth=40, length=0.8, r0=0.03, r1=0.02)  # noqa: E731
+    g, added = _tree_with(short)
+    _, fired = _fired(g, "competing")
+    assert "competing" not in fired
+    report, fired = _fired(g, "competing", competing_min_reach=0.5)
+    assert "competing" in fired and len(_candidate_on(report, added)) == 1
+    g, _ = _tree_with(CASES["competing"][0])
+    assert "competing" in _fired(g, "competing")[1]

@@ -106,8 +106,9 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
             # the fork's own geometry, not from a branch
             skipped += 1
             continue
-        if lat.ratio > MAX_PLAUSIBLE_RATIO:
-            # much thicker than its parent: against the pipe model, the graph runs the wrong way here
+        if lat.ratio > MAX_PLAUSIBLE_RATIO or ctx.support(lat) < p.min_support:
+            # much thicker than its parent: against the pipe model, the graph runs the wrong way here;
+            # or carried by a few points: clusters strung across a gap, not a scanned branch
             skipped += 1
             continue
         lats[sid] = lat
@@ -119,7 +120,7 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
     if skipped:
         warnings.append(f"{skipped} branch(es) not judged: the graph around their fork is implausible (the parent "
                         "runs downward into it, or is much thinner than the branch, or the branch is shorter than min_slenderness "
-                        "diameters)")
+                        "diameters or carries fewer points than min_support)")
     # A cut inside a branch that is cut anyway is redundant: keep the one nearest the trunk.
     fired = sorted(hits)
     removed_by = {sid: set(ctx.removed(sid)) for sid in fired}

@@ -38,9 +38,13 @@ def water_sprout(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hi
     return hits
 
 
-def _rivals(ctx: Context, lat: Lateral, share: float) -> bool:
-    """Whether a lateral reaches at least ``share`` as far as the branch carrying its parent on: a
-    competitor vies for the lead, a short stub beside the axis does not."""
+def _rivals(ctx: Context, lat: Lateral, p: PruningParams) -> bool:
+    """Whether a lateral is structural wood (reaches ``competing_min_reach``) and reaches at least
+    ``competing_min_reach_share`` as far as the branch carrying its parent on: a competitor vies for
+    the lead, a short stub beside the axis or a fork of shoots in the outer crown does not."""
+    if ctx.reach(lat.seg.id) < p.competing_min_reach:
+        return False
+    share = p.competing_min_reach_share
     parent = lat.seg.parent_segment
     cont = ctx.continuation.get(parent) if parent is not None else None
     if cont is None or ctx.segments[cont].junction_node != lat.seg.junction_node:
@@ -52,7 +56,7 @@ def competing(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
     hits: Hits = {}
     for sid, lat in lats.items():
         if (lat.seg.order >= p.competing_min_order and lat.ratio >= p.competing_min_ratio
-                and _rivals(ctx, lat, p.competing_min_reach_share)):
+                and _rivals(ctx, lat, p)):
             _add(hits, sid, RuleHit(
                 rule="competing", measured=lat.ratio, threshold=p.competing_min_ratio, comparison=">=", unit="ratio",
                 detail=f"{lat.ratio:.2f} of the parent's diameter at the junction"))
@@ -70,7 +74,7 @@ def codominant(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits
             continue
         other = ctx.radius[ctx.chain[cont][0]]
         share = float(ctx.radius[lat.chain[0]] / other) if other > 0 else 0.0
-        if share >= p.codominant_min_ratio and _rivals(ctx, lat, p.competing_min_reach_share):
+        if share >= p.codominant_min_ratio and _rivals(ctx, lat, p):
             _add(hits, sid, RuleHit(
                 rule="codominant", measured=share, threshold=p.codominant_min_ratio, comparison=">=", unit="ratio",
                 detail=f"{share:.2f} of the diameter of segment {cont}, which carries the axis on"))

@@ -62,6 +62,7 @@ def finish_nodes(
     refine_trunk: bool = True,
     tip_nodes: bool = True,
     min_spur_length: float = 0.0,
+    min_spur_support: float = 0.0,
     place_forks: Literal["parent_axis", "arm_meeting"] | None = "parent_axis",
 ) -> NodeSet:
     """Add the foot, junction and tip nodes (see module docstring).
@@ -79,6 +80,9 @@ def finish_nodes(
     refine_trunk, tip_nodes : bool
     min_spur_length : float
         Side spurs (leaf chains off a branch fork) shorter than this are folded into the fork, m.
+    min_spur_support : float
+        Side spurs carrying less than this share of the tree's typical points per metre of axis and
+        per metre of diameter are folded into the fork.
     place_forks : {"parent_axis", "arm_meeting"} or None
         Move each branch fork to where its side branches' axes meet the parent's axis (for k-means
         clusters, whose centres lie off the axis near a fork), or to where the axes of all its arms
@@ -179,6 +183,8 @@ def finish_nodes(
 
     if min_spur_length > 0:
         _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_length)
+    if min_spur_support > 0:
+        _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_spur_support)
     if place_forks == "parent_axis":
         xyz = _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points)
     elif place_forks == "arm_meeting":
@@ -367,12 +373,34 @@ def _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_length) -> None:
     shortest first and only while their fork keeps another child, so a real fork of two short
     tips keeps its longer tip.
     """
-    n = len(parent)
-    n_children = np.zeros(n, np.int64)
-    kids = np.nonzero(in_tree & (parent >= 0))[0]
-    np.add.at(n_children, parent[kids], 1)
+    n_children = _child_counts(parent, in_tree)
+    spurs = [s for s in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children) if s[0] < min_length]
+    _fold(sorted(spurs, key=lambda s: (s[0], s[1][0])), points, in_tree, n_children)
+
+
+def _child_counts(parent, in_tree) -> np.ndarray:
+    n_children = np.zeros(len(parent), np.int64)
+    np.add.at(n_children, parent[np.nonzero(in_tree & (parent >= 0))[0]], 1)
+    return n_children
+
+
+def _fold(spurs, points, in_tree, n_children) -> None:
+    """Fold ``(key, chain, fork)`` spurs into their forks in the given order, while the fork keeps
+    another child (in place)."""
+    for _key, chain, fork in spurs:
+        if n_children[fork] < 2:
+            continue
+        for node in chain:
+            points[fork] += points[node]
+            points[node] = 0
+            in_tree[node] = False
+        n_children[fork] -= 1
+
+
+def _leaf_chains(xyz, parent, in_tree, is_trunk, n_children):
+    """(length, chain leaf-first, fork) of every leaf chain hanging from a branch fork."""
     leaves = np.nonzero(in_tree & ~is_trunk & (n_children == 0) & (parent >= 0))[0]
-    spurs = []
+    out = []
     for leaf in leaves:
         chain, length, cur = [int(leaf)], 0.0, int(leaf)
         while True:
@@ -383,16 +411,45 @@ def _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_length) -> None:
             chain.append(up)
             cur = up
         fork = int(parent[chain[-1]])
-        if fork >= 0 and not is_trunk[fork] and length < min_length:
-            spurs.append((length, chain, fork))
-    for _length, chain, fork in sorted(spurs, key=lambda s: (s[0], s[1][0])):
-        if n_children[fork] < 2:
-            continue
-        for node in chain:
-            points[fork] += points[node]
-            points[node] = 0
-            in_tree[node] = False
-        n_children[fork] -= 1
+        if fork >= 0 and not is_trunk[fork]:
+            out.append((length, chain, fork))
+    return out
+
+
+def _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_support) -> None:
+    """Fold leaf chains that carry few points for their length and thickness into their fork (in place).
+
+    Support is points per metre of axis and per metre of diameter: a scanned branch carries about as
+    many as the rest of the tree, a few clusters of stray twig or fringe points strung off a branch a
+    small share (on the pipeline's synthetic trees a tenth to a third). The typical value is the
+    median over the tree's fork-to-fork chains; spurs go sparsest first, only while their fork keeps
+    another child.
+    """
+    n_children = _child_counts(parent, in_tree)
+    kids = np.nonzero(in_tree & (parent >= 0))[0]
+    edge = np.zeros(len(parent))
+    edge[kids] = np.linalg.norm(xyz[kids] - xyz[parent[kids]], axis=1)
+
+    def support(chain) -> float:
+        length, diameter = float(edge[chain].sum()), 2 * float(np.median(radius[chain]))
+        return float(points[chain].sum()) / length / diameter if length > 0 and diameter > 0 else 0.0
+
+    # fork-to-fork chains: walk up from every node that is a leaf or a fork to the next fork
+    values = []
+    starts = np.nonzero(in_tree & ~is_trunk & (parent >= 0) & (n_children != 1))[0]
+    for start in starts:
+        chain, cur = [int(start)], int(start)
+        while parent[cur] >= 0 and not is_trunk[parent[cur]] and n_children[parent[cur]] == 1:
+            cur = int(parent[cur])
+            chain.append(cur)
+        if edge[chain].sum() >= 0.2:
+            values.append(support(chain))
+    values = [v for v in values if v > 0]
+    if not values:
+        return
+    typical = float(np.median(values))
+    spurs = [(support(chain) / typical, chain, fork) for _, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children)]
+    _fold(sorted((s for s in spurs if s[0] < min_support), key=lambda s: (s[0], s[1][0])), points, in_tree, n_children)
 
 
 def _add_tips(clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree):

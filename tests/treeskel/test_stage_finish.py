@@ -1,0 +1,53 @@
+"""Node finishing: spurs folded into their fork by the points they carry."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from treeskel.stages.finish import _fold_sparse_spurs
+
+
+def _branch(spur_points: float, arm_points: float = 20.0):
+    """A trunk node and a 1 m branch of 5 cm steps carrying, at 0.5 m, a side arm (10 nodes of 5 cm) and
+    a spur (3 nodes of 10 cm); every branch node carries 20 points except as given."""
+    xyz = [[0.0, 0, 0]] + [[0.05 * k, 0, 0] for k in range(1, 21)]
+    parent = [-1] + list(range(0, 20))
+    points = [0.0] + [20.0] * 20
+    fork = 10  # at x = 0.5
+    for k in range(1, 11):
+        xyz.append([0.5 + 0.035 * k, 0.035 * k, 0])
+        parent.append(fork if k == 1 else len(xyz) - 2)
+        points.append(arm_points)
+    spur = []
+    for k in range(1, 4):
+        xyz.append([0.5 + 0.07 * k, -0.07 * k, 0])
+        parent.append(fork if k == 1 else len(xyz) - 2)
+        points.append(spur_points)
+        spur.append(len(xyz) - 1)
+    n = len(xyz)
+    is_trunk = np.zeros(n, bool)
+    is_trunk[0] = True
+    return (np.array(xyz), np.array(parent), np.ones(n, bool), is_trunk, np.array(points), np.full(n, 0.02), fork, spur)
+
+
+def test_sparse_spur_is_folded_into_its_fork():
+    xyz, parent, in_tree, is_trunk, points, radius, fork, spur = _branch(spur_points=4.0)
+    total = points.sum()
+    _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.2)
+    assert not in_tree[spur].any() and in_tree.sum() == len(in_tree) - 3
+    assert points[fork] == 20 + 12 and points.sum() == total
+
+
+def test_scanned_spur_and_the_last_child_stay():
+    # carrying as many points for its length as the rest, the spur is a branch
+    xyz, parent, in_tree, is_trunk, points, radius, _, _ = _branch(spur_points=40.0)
+    _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.2)
+    assert in_tree.all()
+    # both arms sparse: the sparser goes, the fork keeps the other
+    xyz, parent, in_tree, is_trunk, points, radius, _, spur = _branch(spur_points=2.0, arm_points=3.0)
+    _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.2)
+    assert not in_tree[spur].any() and in_tree.sum() == len(in_tree) - 3
+    # 0 keeps everything (the paper's behaviour goes through finish_nodes, which skips the call)
+    xyz, parent, in_tree, is_trunk, points, radius, _, _ = _branch(spur_points=4.0)
+    _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.0)
+    assert in_tree.all()
