@@ -258,7 +258,7 @@ def test_implausible_forks_are_not_judged():
     b.branch(thin[-1], elevation=35, azimuth=60, length=1.5, r0=0.045, r1=0.03, leading=1)
     b.branch(thin[-1], elevation=20, azimuth=-10, length=1.0, r0=0.012, r1=0.01, leading=1)
     report = find_candidates(b.graph())
-    assert report.candidates == [] and any("implausible" in w for w in report.warnings)
+    assert report.candidates == [] and any("times their parent's diameter" in w for w in report.warnings)
     # a fork reached by a parent running steeply down into it
     b = TreeBuilder()
     t = b.trunk(height=1.6, radius=0.12)
@@ -268,7 +268,7 @@ def test_implausible_forks_are_not_judged():
     b.branch(down[-1], elevation=-35, azimuth=0, length=0.8, r0=0.03, r1=0.02, leading=1)
     report = find_candidates(b.graph(), PruningParams(rules=("hanger",)))
     assert not any(side[0] in c.removed_nodes for c in report.candidates)
-    assert any("implausible" in w for w in report.warnings)
+    assert any("not judged" in w and "runs downward" in w for w in report.warnings)
 
 
 def test_stubby_laterals_are_not_judged():

@@ -60,6 +60,26 @@ def _params(params) -> PruningParams:
     raise TreeskelError(f"find_candidates() takes PruningParams, not {type(params).__name__}")
 
 
+def _not_judged(ctx: Context, lat, p: PruningParams) -> str | None:
+    """Why a lateral is not judged (None: it is)."""
+    if lat.parent_elevation < DOWNWARD_PARENT_DEG:
+        # A graph rooted at the trunk base that runs downward into a fork has usually entered
+        # the branch from above (a path through a contact or a hole); what hangs off it is not
+        # judged. A real downward parent is a hanger, whose own cut removes everything on it.
+        return "whose parent runs downward into the fork"
+    if lat.axis_length < p.min_slenderness * lat.base_diameter:
+        # direction, crotch angle and diameter ratio of a piece a few diameters long come from
+        # the fork's own geometry, not from a branch
+        return "shorter than min_slenderness diameters"
+    if lat.ratio > MAX_PLAUSIBLE_RATIO:
+        # against the pipe model: the graph runs the wrong way here
+        return f"over {MAX_PLAUSIBLE_RATIO} times their parent's diameter"
+    if ctx.support(lat) < p.min_support:
+        # clusters strung across a gap, not a scanned branch
+        return "carrying fewer points than min_support"
+    return None
+
+
 def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | dict | None = None) -> PruningReport:
     """Scored pruning cuts for a tree.
 
@@ -87,7 +107,7 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
     p = _params(params)
     ctx = Context(graph)
     lats = {}
-    skipped = 0
+    skipped: dict[str, int] = {}
     for sid in sorted(ctx.segments):
         seg = ctx.segments[sid]
         if sid == 0 or seg.continues_parent:
@@ -95,21 +115,9 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
         lat = ctx.lateral(sid)
         if lat is None or ctx.reach(sid) < p.min_branch_length:
             continue
-        if lat.parent_elevation < DOWNWARD_PARENT_DEG:
-            # A graph rooted at the trunk base that runs downward into a fork has usually entered
-            # the branch from above (a path through a contact or a hole); what hangs off it is not
-            # judged. A real downward parent is a hanger, whose own cut removes everything on it.
-            skipped += 1
-            continue
-        if lat.axis_length < p.min_slenderness * lat.base_diameter:
-            # direction, crotch angle and diameter ratio of a piece a few diameters long come from
-            # the fork's own geometry, not from a branch
-            skipped += 1
-            continue
-        if lat.ratio > MAX_PLAUSIBLE_RATIO or ctx.support(lat) < p.min_support:
-            # much thicker than its parent: against the pipe model, the graph runs the wrong way here;
-            # or carried by a few points: clusters strung across a gap, not a scanned branch
-            skipped += 1
+        why = _not_judged(ctx, lat, p)
+        if why is not None:
+            skipped[why] = skipped.get(why, 0) + 1
             continue
         lats[sid] = lat
     hits: dict[int, list[RuleHit]] = {}
@@ -118,9 +126,8 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
             hits.setdefault(sid, []).extend(hs)
     warnings: list[str] = []
     if skipped:
-        warnings.append(f"{skipped} branch(es) not judged: the graph around their fork is implausible (the parent "
-                        "runs downward into it, or is much thinner than the branch, or the branch is shorter than min_slenderness "
-                        "diameters or carries fewer points than min_support)")
+        reasons = "; ".join(f"{n} {why}" for why, n in sorted(skipped.items(), key=lambda kv: (-kv[1], kv[0])))
+        warnings.append(f"{sum(skipped.values())} branch(es) not judged, the graph around their fork being implausible: {reasons}")
     # A cut inside a branch that is cut anyway is redundant: keep the one nearest the trunk.
     fired = sorted(hits)
     removed_by = {sid: set(ctx.removed(sid)) for sid in fired}
