@@ -320,3 +320,21 @@ def test_short_thick_forks_are_not_competing():
     assert "competing" in fired and len(_candidate_on(report, added)) == 1
     g, _ = _tree_with(CASES["competing"][0])
     assert "competing" in _fired(g, "competing")[1]
+
+
+def test_narrow_fork_cut_follows_the_branch_path():
+    # a lateral leaving its scaffold at 20 deg and bending after 30 cm: its axis line followed back would
+    # meet the scaffold's off the fork, so the cut is taken on the branch's own path, where it clears the
+    # scaffold's bark, plus the collar offset
+    from treeskel.pruning.context import Context
+
+    b, sc = scaffold_tree()
+    first = b.branch(b.along(sc[0], 1.0), elevation=50, azimuth=0, length=0.3, r0=0.03, r1=0.028)
+    b.branch(first[-1], elevation=40, azimuth=25, length=1.2, r0=0.028, r1=0.015)
+    ctx = Context(b.graph())
+    lat = ctx.lateral(int(ctx.seg_of[ctx.topo.index[first[0]]]))
+    assert lat.junction_angle == pytest.approx(20, abs=0.5)
+    cut, _, _ = ctx.cut(lat, 0.03)
+    on_path = ctx.topo.path_point(lat.junction, lat.axis_nodes, ctx._exit_distance(lat, 0.03))
+    assert np.linalg.norm(cut - on_path) < 1e-3
+    assert np.linalg.norm(ctx._virtual_cut(lat, 0.03)[0] - on_path) > 5e-3  # what the line would have given

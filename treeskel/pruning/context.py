@@ -26,6 +26,10 @@ PARENT_SPAN = 0.2
 #: A branch's base diameter is taken this far past where it leaves the parent's bark, m (as
 #: callipers would be put on it, clear of the collar's swelling).
 BASE_OFFSET = 0.05
+#: Below this junction angle the branch's axis line is not followed back to the parent's, deg: at a
+#: narrow fork a small error in the line moves the meeting point by that error over sin(angle) along
+#: the parent (3-4 times at 15-20 deg), and the graph's forks are already placed where the arms meet.
+VIRTUAL_CUT_MIN_ANGLE = 45.0
 
 
 @dataclass
@@ -225,13 +229,15 @@ class Context:
 
         The cut is ``collar_offset`` along the branch beyond where it leaves the parent's bark (its
         distance to the parent's centre line exceeds the parent's radius), so a junction node placed
-        a little off the true fork does not move the cut into the parent's wood. Without such a
+        a little off the true fork does not move the cut into the parent's wood. At junction angles of
+        ``VIRTUAL_CUT_MIN_ANGLE`` and more, that point is taken on the branch's own axis line followed
+        back to the parent's (:meth:`_virtual_cut`). Without such a
         point (a lost parent line), the branch is taken to leave the bark ``r_parent / sin(junction
         angle)`` from the junction.
         """
         t = self.topo
         nodes = lat.axis_nodes
-        virtual = self._virtual_cut(lat, collar_offset)
+        virtual = self._virtual_cut(lat, collar_offset) if lat.junction_angle >= VIRTUAL_CUT_MIN_ANGLE else None
         if virtual is not None:
             return virtual
         d = self._exit_distance(lat, collar_offset)
