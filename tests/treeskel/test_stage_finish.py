@@ -7,12 +7,14 @@ import numpy as np
 from treeskel.stages.finish import _fold_sparse_spurs
 
 
-def _branch(spur_points: float, arm_points: float = 20.0):
-    """A trunk node and a 1 m branch of 5 cm steps carrying, at 0.5 m, a side arm (10 nodes of 5 cm) and
-    a spur (3 nodes of 10 cm); every branch node carries 20 points except as given."""
-    xyz = [[0.0, 0, 0]] + [[0.05 * k, 0, 0] for k in range(1, 21)]
-    parent = [-1] + list(range(0, 20))
-    points = [0.0] + [20.0] * 20
+def _branch(spur_points: float, arm_points: float = 20.0, through: bool = True, spur_step: float = 0.07):
+    """A trunk node and a branch of 5 cm steps carrying, at 0.5 m, a side arm (10 nodes of 5 cm) and a
+    spur (3 nodes of ``spur_step`` * sqrt 2); the branch goes on to 1 m when ``through``, else it ends
+    in that fork. Every branch node carries 20 points except as given."""
+    n_main = 20 if through else 10
+    xyz = [[0.0, 0, 0]] + [[0.05 * k, 0, 0] for k in range(1, n_main + 1)]
+    parent = [-1] + list(range(0, n_main))
+    points = [0.0] + [20.0] * n_main
     fork = 10  # at x = 0.5
     for k in range(1, 11):
         xyz.append([0.5 + 0.035 * k, 0.035 * k, 0])
@@ -20,7 +22,7 @@ def _branch(spur_points: float, arm_points: float = 20.0):
         points.append(arm_points)
     spur = []
     for k in range(1, 4):
-        xyz.append([0.5 + 0.07 * k, -0.07 * k, 0])
+        xyz.append([0.5 + spur_step * k, -spur_step * k, 0])
         parent.append(fork if k == 1 else len(xyz) - 2)
         points.append(spur_points)
         spur.append(len(xyz) - 1)
@@ -43,10 +45,16 @@ def test_scanned_spur_and_the_last_child_stay():
     xyz, parent, in_tree, is_trunk, points, radius, _, _ = _branch(spur_points=40.0)
     _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.2)
     assert in_tree.all()
-    # both arms sparse: the sparser goes, the fork keeps the other
-    xyz, parent, in_tree, is_trunk, points, radius, _, spur = _branch(spur_points=2.0, arm_points=3.0)
-    _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.2)
+    # a fork whose only two children are both under the threshold (arm 1.0 of the typical, spur 0.25):
+    # the sparser goes, the fork keeps the other
+    xyz, parent, in_tree, is_trunk, points, radius, fork, spur = _branch(spur_points=0.5, arm_points=1.0, through=False)
+    _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 1.5)
     assert not in_tree[spur].any() and in_tree.sum() == len(in_tree) - 3
+    assert in_tree[fork + 1 :].sum() == 10  # the arm stays
+    # a sparse chain longer than SPARSE_SPUR_MAX_LENGTH is more likely a thinly scanned branch: kept
+    xyz, parent, in_tree, is_trunk, points, radius, _, _ = _branch(spur_points=4.0, spur_step=0.16)
+    _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.2)
+    assert in_tree.all()
     # 0 keeps everything (the paper's behaviour goes through finish_nodes, which skips the call)
     xyz, parent, in_tree, is_trunk, points, radius, _, _ = _branch(spur_points=4.0)
     _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.0)

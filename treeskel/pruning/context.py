@@ -28,7 +28,7 @@ PARENT_SPAN = 0.2
 BASE_OFFSET = 0.05
 #: Below this junction angle the branch's axis line is not followed back to the parent's, deg: at a
 #: narrow fork a small error in the line moves the meeting point by that error over sin(angle) along
-#: the parent (3-4 times at 15-20 deg), and the graph's forks are already placed where the arms meet.
+#: the parent (3-4 times at 15-20 deg); the level-set graph already places its forks where the arms meet.
 VIRTUAL_CUT_MIN_ANGLE = 45.0
 
 
@@ -269,10 +269,11 @@ class Context:
                      step: float = 0.005):
         """Cut from the branch's own axis line, extended back to where it meets the parent's.
 
-        Where two branches part at a narrow angle, their points stay merged for a while and the
-        graph's fork sits too far out. The branch's nodes clear of the parent's bark give its axis;
-        followed back, it meets the parent's axis at the true fork, and the cut is where that line
-        leaves the parent's bark plus the collar offset. None when the lines do not meet.
+        A junction node may sit a little off the true fork (cluster centres near a fork lie off the
+        axes). The branch's nodes clear of the parent's bark give its axis; followed back, it meets
+        the parent's axis at the fork, and the cut is where that line leaves the parent's bark plus
+        the collar offset. None when the lines do not meet. :meth:`cut` uses it only at junction
+        angles of ``VIRTUAL_CUT_MIN_ANGLE`` and more.
         """
         t = self.topo
         line = self.parent_line(lat)

@@ -416,14 +416,21 @@ def _leaf_chains(xyz, parent, in_tree, is_trunk, n_children):
     return out
 
 
+#: Sparse spurs longer than this are kept, m: the ones off the true skeleton are 0.1-0.5 m (a few
+#: clusters); a longer chain that carries few points is more likely a real branch the scan saw thinly
+#: (density falls with height and behind other wood) than a stray.
+SPARSE_SPUR_MAX_LENGTH = 0.6
+
+
 def _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_support) -> None:
     """Fold leaf chains that carry few points for their length and thickness into their fork (in place).
 
     Support is points per metre of axis and per metre of diameter: a scanned branch carries about as
     many as the rest of the tree, a few clusters of stray twig or fringe points strung off a branch a
     small share (on the pipeline's synthetic trees a tenth to a third). The typical value is the
-    median over the tree's fork-to-fork chains; spurs go sparsest first, only while their fork keeps
-    another child.
+    median over the tree's fork-to-fork chains; spurs up to ``SPARSE_SPUR_MAX_LENGTH`` go sparsest
+    first, only while their fork keeps another child. A node of radius 0 (a cluster too small to
+    measure) counts as unsupported.
     """
     n_children = _child_counts(parent, in_tree)
     kids = np.nonzero(in_tree & (parent >= 0))[0]
@@ -448,7 +455,8 @@ def _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_suppo
     if not values:
         return
     typical = float(np.median(values))
-    spurs = [(support(chain) / typical, chain, fork) for _, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children)]
+    spurs = [(support(chain) / typical, chain, fork) for length, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children)
+             if length <= SPARSE_SPUR_MAX_LENGTH]
     _fold(sorted((s for s in spurs if s[0] < min_support), key=lambda s: (s[0], s[1][0])), points, in_tree, n_children)
 
 
