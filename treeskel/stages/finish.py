@@ -397,22 +397,27 @@ def _fold(spurs, points, in_tree, n_children) -> None:
         n_children[fork] -= 1
 
 
+def _chain_up(start: int, parent, is_trunk, n_children) -> list[int]:
+    """``start`` and the single-child branch nodes above it, up to (not including) the next fork,
+    trunk node or root."""
+    chain, cur = [int(start)], int(start)
+    while True:
+        up = int(parent[cur])
+        if up < 0 or is_trunk[up] or n_children[up] != 1:
+            return chain
+        chain.append(up)
+        cur = up
+
+
 def _leaf_chains(xyz, parent, in_tree, is_trunk, n_children):
     """(length, chain leaf-first, fork) of every leaf chain hanging from a branch fork."""
     leaves = np.nonzero(in_tree & ~is_trunk & (n_children == 0) & (parent >= 0))[0]
     out = []
     for leaf in leaves:
-        chain, length, cur = [int(leaf)], 0.0, int(leaf)
-        while True:
-            up = int(parent[cur])
-            length += float(np.linalg.norm(xyz[cur] - xyz[up]))
-            if up < 0 or is_trunk[up] or n_children[up] != 1:
-                break
-            chain.append(up)
-            cur = up
+        chain = _chain_up(leaf, parent, is_trunk, n_children)
         fork = int(parent[chain[-1]])
         if fork >= 0 and not is_trunk[fork]:
-            out.append((length, chain, fork))
+            out.append((sum(float(np.linalg.norm(xyz[c] - xyz[parent[c]])) for c in chain), chain, fork))
     return out
 
 
@@ -441,14 +446,10 @@ def _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_suppo
         length, diameter = float(edge[chain].sum()), 2 * float(np.median(radius[chain]))
         return float(points[chain].sum()) / length / diameter if length > 0 and diameter > 0 else 0.0
 
-    # fork-to-fork chains: walk up from every node that is a leaf or a fork to the next fork
+    # fork-to-fork chains: from every node that is a leaf or a fork up to the next fork
     values = []
-    starts = np.nonzero(in_tree & ~is_trunk & (parent >= 0) & (n_children != 1))[0]
-    for start in starts:
-        chain, cur = [int(start)], int(start)
-        while parent[cur] >= 0 and not is_trunk[parent[cur]] and n_children[parent[cur]] == 1:
-            cur = int(parent[cur])
-            chain.append(cur)
+    for start in np.nonzero(in_tree & ~is_trunk & (parent >= 0) & (n_children != 1))[0]:
+        chain = _chain_up(start, parent, is_trunk, n_children)
         if edge[chain].sum() >= 0.2:
             values.append(support(chain))
     values = [v for v in values if v > 0]
