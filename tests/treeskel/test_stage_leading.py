@@ -81,3 +81,23 @@ def test_the_first_node_above_the_trunk_may_be_the_off_axis_junction():
     lb = find_leading_branches(parent, np.ones(7, bool), 2, centres, points, NO_ADJ, merge_small=0.0,
                                split_share=0.15, split_reach=0.5, in_stem=in_stem)
     assert len({int(lb.branch_of_node[k]) for k in (4, 5, 6)}) == 3
+
+
+def test_the_stem_reach_is_its_rise_not_the_zigzag_path_of_its_nodes():
+    # Above the top slice (1, z 0.5) the stem's nodes 2-6 step 10 cm sideways at every 5 cm of rise
+    # (level-set nodes of a thick stem): 41 cm of path but 20 cm of rise from node 2 to node 6, where
+    # it divides into scaffolds 7 and 8. Within a reach of 30 cm of rise, that is the stem dividing.
+    z = [0.55, 0.6, 0.65, 0.7, 0.75]
+    x = [0.05, -0.05, 0.05, -0.05, 0.0]
+    parent = np.array([-1, 0, 1, 2, 3, 4, 5, 6, 6])
+    centres = np.array([[0, 0, 0], [0, 0, 0.5]] + [[xi, 0, zi] for xi, zi in zip(x, z)]
+                       + [[-0.4, 0, 1.1], [0.4, 0.1, 1.1]], float)
+    points = np.array([0, 0, 50, 50, 50, 50, 50, 300, 300])
+    path = np.linalg.norm(np.diff(centres[2:7], axis=0), axis=1).sum()
+    assert path > 0.4
+    kw = dict(merge_small=0.0, split_share=0.15, split_reach=0.3, in_stem=np.ones(9, bool))
+    up = find_leading_branches(parent, np.ones(9, bool), 2, centres, points, NO_ADJ, stem_axis=np.array([0, 0, 1.0]), **kw)
+    assert up.stem_top == 6 and len(up.base_nodes) == 2
+    # Measured along the path (no axis given) the same stem is one leading branch.
+    along_path = find_leading_branches(parent, np.ones(9, bool), 2, centres, points, NO_ADJ, **kw)
+    assert along_path.stem_top == -1 and len(along_path.base_nodes) == 1

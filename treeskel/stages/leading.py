@@ -252,7 +252,11 @@ def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, s
                 big = [c for c in kids[cur] if weight[c] >= share * weight[cur]]
                 if len(big) != 1 or length >= reach or not stem_like(big[0]):
                     break
-                length += float(np.linalg.norm(centres[big[0]] - centres[cur]))
+                if axis is None:
+                    length += float(np.linalg.norm(centres[big[0]] - centres[cur]))
+                else:
+                    # Rise along the stem, not path length: level-set nodes of a thick stem zigzag.
+                    length = max(length, float((centres[big[0]] - centres[b]) @ axis))
                 cur = big[0]
                 chain.append(cur)
             if len(big) < 2 or length > reach:
