@@ -270,6 +270,16 @@ class GraphParams(BaseModel):
         "trees, full pipeline: 0.1 / 0.2 / 0.3 gain 1.3 / 1.9 / 1.7 points of edge matching; above 0.1 real branches in "
         "large holes go too (0.2: node matching -0.6, and -1.2 on held-out trees with perfect labels).",
     )
+    min_tip_share: float = Field(
+        0.5, ge=0, le=1,
+        description="Nodes at the end of a leaf chain whose points are less than this share of the wood around them "
+        "(their own major points plus the minor points within tip_share_radius) are cut back and their points become "
+        "minor wood: a branch strung on along a shoot by patches the branch forest called major (0: keep, the paper's "
+        "behaviour). Development and check trees, full pipeline: node matching +2.3, length-weighted edges +2.6 "
+        "points; with perfect labels -0.4 nodes (a real tip with a shoot growing on from it).",
+    )
+    tip_share_radius: float = Field(0.015, gt=0, le=0.2, description="Minor points this close to a node's points count as wood around it, m.")
+    max_tip_cut: float = Field(0.5, ge=0, le=5, description="A leaf chain is cut back at most this far, m.")
 
 
 class GeometryParams(BaseModel):
@@ -476,5 +486,6 @@ PAPER_BEHAVIOUR = {
     "trunk": {"crown_ring_width": 0, "refine_nodes": False},
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
-              "min_spur_length": 0, "min_spur_support": 0},
+              "min_spur_length": 0, "min_spur_support": 0,
+              "min_tip_share": 0},
 }

@@ -32,6 +32,7 @@ from treeskel.stages.graph import build_tree
 from treeskel.stages.halo import label_from_skeleton, sparse_halo
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
+from treeskel.stages.thin_tips import major_share, thin_tips
 from treeskel.stages.trunk import Cylinder, find_trunk
 
 Progress = Callable[[str, float], None]
@@ -250,6 +251,13 @@ def skeletonise(
         warnings.append(f"sparse cloud (median point spacing {100 * spacing:.1f} cm): clusters linked at {100 * gap:.1f} cm instead of {100 * graph_params.max_gap:.1f} cm")
         graph_params = graph_params.model_copy(update={"max_gap": gap, "bridge_max_gap": max(graph_params.bridge_max_gap, 2 * gap)})
     tree = build_tree(xyz[in_graph], node_of_sub[in_graph], centres, n_trunk, graph_params)
+    thin = np.zeros(len(centres), bool)
+    if graph_params.min_tip_share > 0:
+        share = major_share(xyz[in_graph], node_of_sub[in_graph], xyz[sub_labels == L.MINOR], len(centres),
+                            graph_params.tip_share_radius)
+        thin = thin_tips(tree.parent, tree.reached, n_trunk, share, centres,
+                         min_share=graph_params.min_tip_share, max_length=graph_params.max_tip_cut)
+        tree = dataclasses.replace(tree, reached=tree.reached & ~thin, parent=np.where(thin, -1, tree.parent))
     clock.stage("graph", _STAGES[2][1])
 
     # Stage 10: leading branches and labels.
@@ -269,6 +277,7 @@ def skeletonise(
     node_code = np.where(lead.branch_of_node > 0, L.LEADING_BASE + lead.branch_of_node, L.UNASSIGNED).astype(np.int32)
     node_code[:n_trunk] = L.TRUNK
     node_code[stub] = L.TRUNK
+    node_code[thin] = L.MINOR
     sub_labels[branch_idx] = node_code[node_of_sub[branch_idx]]
     sub_labels = label_from_skeleton(xyz, halo, sub_labels, node_of_sub >= 0, graph_params.max_gap, L.NOISE)
     labels = sub_labels[inverse]
@@ -303,6 +312,7 @@ def skeletonise(
         n_hole_bridges=int(tree.bridges),
         n_halo_points=int(halo.sum()),
         n_nodes_left_out=int((~tree.reached).sum()),
+        n_tip_nodes_cut=int(thin.sum()),
         n_segments=len(graph.segments),
         n_pruning_candidates=len(pruning.candidates),
     ))
@@ -356,7 +366,7 @@ def _root_only(cloud, pre, sub_labels, params, models, clock, started, warnings,
     clock.stage("minimal_result", 1.0)
     report = _report(cloud, pre, labels, params, models, clock, started, warnings, dict(
         n_subsample=int(len(xyz)), n_nodes=1, n_trunk_nodes=0, n_leading_branches=0, n_hole_bridges=0,
-        n_nodes_left_out=0, n_segments=0, n_pruning_candidates=0,
+        n_nodes_left_out=0, n_tip_nodes_cut=0, n_segments=0, n_pruning_candidates=0,
     ))
     return Result(graph=graph, labels=labels, report=report, pruning=pruning)
 
