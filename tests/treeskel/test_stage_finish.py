@@ -1,4 +1,4 @@
-"""Node finishing: spurs folded into their fork by the points they carry."""
+"""Node finishing: spurs folded into their fork by the points they carry; tip nodes at the branch ends."""
 
 from __future__ import annotations
 
@@ -59,3 +59,20 @@ def test_scanned_spur_and_the_last_child_stay():
     xyz, parent, in_tree, is_trunk, points, radius, _, _ = _branch(spur_points=4.0)
     _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.0)
     assert in_tree.all()
+
+
+def test_a_tip_node_is_not_drawn_to_a_stray_point_far_from_its_cluster():
+    from treeskel.stages.branch_nodes import BranchClusters
+    from treeskel.stages.finish import _add_tips
+
+    # trunk node 0 at the origin, cluster 0 (node 1) at x = 0.5 holding a 4 cm slice of a branch
+    # running along +x, and one stray point of it 1.5 m away at x = 2.0.
+    slice_pts = np.column_stack([np.linspace(0.48, 0.52, 9), np.zeros(9), np.zeros(9)])
+    pts = np.vstack([slice_pts, [[2.0, 0, -0.5]]])
+    clusters = BranchClusters(np.zeros(len(pts), np.int64), np.array([[0.5, 0, 0]]), pts)
+    xyz = np.array([[0.0, 0, 0], [0.5, 0, 0]])
+    out = _add_tips(clusters, 1, xyz, np.array([-1, 0]), np.array([True, False]), np.array([0, 1]),
+                    np.array([0.1, 0.02]), np.array([0, 10]), np.ones(2, bool))
+    tip_xyz, tip_parent = out[0][2], out[1][2]
+    assert tip_parent == 1
+    np.testing.assert_allclose(tip_xyz, [0.5175, 0, 0], atol=1e-9)  # the slice's far end (its last cm), not the stray point

@@ -23,6 +23,7 @@ from treeskel.stages.trunk import Trunk, junction_height
 
 _DIRECTION_LENGTH = 0.25  # m of a branch used for its direction at the junction
 _MERGE_JUNCTIONS = 0.02  # junctions closer than this along the trunk share a node, m
+_TIP_REACH = 0.2  # a branch end's tip node is placed from its last cluster's points within this of its centre, m
 
 
 @dataclass(frozen=True)
@@ -478,6 +479,10 @@ def _add_tips(clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points,
     node = n_trunk + clusters.cluster_of_point
     on_leaf = leaf[node]
     pts, nd = clusters.moved[on_leaf], node[on_leaf]
+    # A slice or cluster is a few cm long; points of it much further out are a stray piece joined
+    # to it (a few points near the ground joined to a crown slice drew a 1.6 m "tip" down to them).
+    near = np.linalg.norm(pts - xyz[nd], axis=1) <= _TIP_REACH
+    pts, nd = pts[near], nd[near]
     proj = ((pts - xyz[nd]) * dir_of[nd]).sum(axis=1)
     far = np.full(total, -np.inf)
     np.maximum.at(far, nd, proj)
