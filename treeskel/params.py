@@ -148,7 +148,8 @@ class TrunkParams(BaseModel):
     )
     top_fork_reach: float = Field(
         0.3, gt=0, le=2,
-        description="How far above the last trunk slice the stem is followed to where it divides, m (the synthetic "
+        description="How far above the last trunk slice (rise along the stem axis) the stem is followed to where it "
+        "divides, m (the synthetic "
         "trees spread their scaffold junctions over 20-45 cm; 0.5 m already split a scaffold's own first fork).",
     )
     refine_nodes: bool = Field(

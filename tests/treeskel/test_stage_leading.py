@@ -90,7 +90,7 @@ def test_the_stem_reach_is_its_rise_not_the_zigzag_path_of_its_nodes():
     z = [0.55, 0.6, 0.65, 0.7, 0.75]
     x = [0.05, -0.05, 0.05, -0.05, 0.0]
     parent = np.array([-1, 0, 1, 2, 3, 4, 5, 6, 6])
-    centres = np.array([[0, 0, 0], [0, 0, 0.5]] + [[xi, 0, zi] for xi, zi in zip(x, z)]
+    centres = np.array([[0, 0, 0], [0, 0, 0.5]] + [[xi, 0, zi] for xi, zi in zip(x, z, strict=True)]
                        + [[-0.4, 0, 1.1], [0.4, 0.1, 1.1]], float)
     points = np.array([0, 0, 50, 50, 50, 50, 50, 300, 300])
     path = np.linalg.norm(np.diff(centres[2:7], axis=0), axis=1).sum()

@@ -116,13 +116,15 @@ def find_leading_branches(
         base inside the trunk tube), not a branch: its nodes are folded into the trunk node it hangs from.
     split_share, split_reach : float
         Where the stem ends by dividing into scaffolds: a subtree on the top trunk node whose first fork,
-        within ``split_reach`` m, has two or more children each carrying at least ``split_share`` of it is
+        within ``split_reach`` m (of rise along ``stem_axis`` when given, else of path), has two or more
+        children each carrying at least ``split_share`` of it is
         the end of the stem, not one branch: the nodes up to that fork become trunk and each child
         starts its own leading branch (0: off).
     in_stem : ndarray of shape (n_nodes,), bool, optional
         Nodes inside the stem's tube extended above the top slice (the chain must stay inside it).
     stem_axis : ndarray of shape (3,), optional
-        The trunk's direction: the chain must rise within 35 degrees of it.
+        The trunk's unit direction (up): ``split_reach`` is the chain's rise along it, since the nodes of
+        a thick stem zigzag and their path is much longer than the stem.
 
     Returns
     -------
@@ -237,7 +239,8 @@ def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, s
             return best
         top_slice = max(carrying)
         changed = False
-        def stem_like(v):
+
+        def stem_like(v, kids=kids):
             # A node holding a scaffold's base has its centre pulled off the axis: it still counts as
             # stem when the stem goes on inside the tube right after it.
             return in_stem[v] or any(in_stem[g] for g in kids[v])
