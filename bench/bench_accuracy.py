@@ -13,10 +13,12 @@ fork-only reference graph and its true labels, in these settings:
 - ``oracle-nobridge``: default stages 7-10 without hole bridging (the gain of bridging alone).
 - ``full``: ``treeskel.pipeline.run`` with the trained models (skipped without models).
 - ``full-kmeans``: the same with k-means branch nodes (not run unless asked for).
+- ``full-notips``: the full pipeline without cutting back branch ends that run on into shoots
+  (``graph.min_tip_share = 0``; not run unless asked for): the gain of :mod:`treeskel.stages.thin_tips`.
 
 Usage::
 
-    .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans]
+    .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -97,6 +99,7 @@ def main(argv=None) -> int:
     params = {"oracle": PipelineParams(), "oracle-paper": PipelineParams.paper(),
               "oracle-kmeans": PipelineParams.model_validate(KMEANS), "full-kmeans": PipelineParams.model_validate(KMEANS),
               "oracle-nobridge": PipelineParams.model_validate({"graph": {"bridge_holes": False}}),
+              "full-notips": PipelineParams.model_validate({"graph": {"min_tip_share": 0}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
     for seed, n, tilt, hole, colour in TREES[: args.trees]:
