@@ -174,3 +174,14 @@ def test_describe_keeps_given_radii_and_validates():
     assert [n.radius for n in g.nodes] == [0.1, 0.1, 0.02]
     assert abs(g.segments[1].elevation_deg + 20) < 1e-6
     assert TreeGraph.model_validate_json(g.model_dump_json()) == g
+
+
+def test_support_is_points_per_metre_of_axis_and_of_diameter_and_typical_is_their_median():
+    from treeskel.geometry.support import support, typical_support
+
+    points, edge, radius = np.array([0, 20, 20, 4, 0]), np.array([0, 0.1, 0.1, 0.1, 0.3]), np.full(5, 0.01)
+    assert support(points, edge, [1, 2], 0.02) == pytest.approx(10_000)
+    assert support(points, edge, [0], 0.02) == 0 and support(points, edge, [1], 0.0) == 0
+    # chains under min_length and chains without points are left out of the median
+    assert typical_support([[1, 2], [3], [4]], points, edge, radius, min_length=0.15) == pytest.approx(10_000)
+    assert typical_support([[4], [3]], points, edge, radius, min_length=0.15) == 0.0

@@ -14,6 +14,8 @@ import numpy as np
 
 from treeskel.errors import TreeskelError
 from treeskel.geometry.segments import angle_between, elevation_azimuth, parent_direction, radial_angle, trunk_axis
+from treeskel.geometry.support import support as chain_support
+from treeskel.geometry.support import typical_support
 from treeskel.geometry.topology import Topology
 from treeskel.schema import Segment, TreeGraph
 
@@ -57,7 +59,6 @@ class Context:
         if not graph.segments:
             raise TreeskelError("the graph has no segments: run treeskel.geometry.measure before pruning")
         self.graph = graph
-        self._node_row = {n.id: k for k, n in enumerate(graph.nodes)}
         self.transform = np.asarray(graph.transform, dtype=float)
         self.topo = Topology.from_graph(graph)
         t = self.topo
@@ -87,9 +88,11 @@ class Context:
         self.edge_volume = np.pi * length * (r1 * r1 + r1 * r2 + r2 * r2) / 3.0
         self.crown_volume = float(self.edge_volume[~t.is_trunk].sum())
         self.edge_length = length
+        row = {n.id: k for k, n in enumerate(graph.nodes)}
         self.n_points = np.array([n.n_points for n in graph.nodes], dtype=float)[
-            [self._node_row[i] for i in t.ids]] if graph.nodes else np.zeros(0)
-        self.typical_support = self._typical_support()
+            [row[i] for i in t.ids]] if graph.nodes else np.zeros(0)
+        self.typical_support = typical_support(
+            (chain for sid, chain in self.chain.items() if sid != 0), self.n_points, self.edge_length, self.radius)
 
     # -- axes ------------------------------------------------------------------------------
     def axis_segments(self, sid: int) -> list[int]:
@@ -132,24 +135,6 @@ class Context:
         lat.ratio = float(base_r / parent_r) if parent_r > 0 else 0.0
         return lat
 
-    def _support(self, nodes: list[int], diameter: float) -> float:
-        """Points per metre of axis and per metre of diameter over ``nodes`` (the edges into them)."""
-        length = float(self.edge_length[nodes].sum())
-        if length <= 0 or diameter <= 0:
-            return 0.0
-        return float(self.n_points[nodes].sum() / length / diameter)
-
-    def _typical_support(self, min_length: float = 0.2) -> float:
-        """Median support of the graph's branch segments at least ``min_length`` long (0 when the graph
-        carries no point counts, e.g. a graph built by hand)."""
-        values = []
-        for sid, chain in self.chain.items():
-            if sid == 0 or not chain or self.edge_length[chain].sum() < min_length:
-                continue
-            values.append(self._support(chain, 2 * float(np.median(self.radius[chain]))))
-        values = [v for v in values if v > 0]
-        return float(np.median(values)) if values else 0.0
-
     def support(self, lat: Lateral) -> float:
         """How many points carry the first ``AXIS_SPAN`` of a lateral's axis, as a share of the tree's
         typical support (points per metre of axis and per metre of diameter); nan when the graph has
@@ -163,7 +148,7 @@ class Context:
         nodes = list(lat.axis_nodes)
         reach = np.cumsum(self.edge_length[nodes])
         nodes = [k for k, r, e in zip(nodes, reach, self.edge_length[nodes], strict=True) if r - e < AXIS_SPAN]
-        return self._support(nodes, lat.base_diameter) / self.typical_support
+        return chain_support(self.n_points, self.edge_length, nodes, lat.base_diameter) / self.typical_support
 
     def radius_along(self, lat: Lateral, distance: float) -> float:
         """Smoothed radius of the branch ``distance`` along its axis from the junction."""

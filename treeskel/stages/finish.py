@@ -17,6 +17,7 @@ from typing import Literal
 
 import numpy as np
 
+from treeskel.geometry.support import support, typical_support
 from treeskel.stages.branch_nodes import BranchClusters
 from treeskel.stages.leading import LeadingBranches, depth_order
 from treeskel.stages.trunk import Trunk, junction_height
@@ -443,21 +444,16 @@ def _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_suppo
     edge = np.zeros(len(parent))
     edge[kids] = np.linalg.norm(xyz[kids] - xyz[parent[kids]], axis=1)
 
-    def support(chain) -> float:
-        length, diameter = float(edge[chain].sum()), 2 * float(np.median(radius[chain]))
-        return float(points[chain].sum()) / length / diameter if length > 0 and diameter > 0 else 0.0
+    def chain_support(chain) -> float:
+        return support(points, edge, chain, 2 * float(np.median(radius[chain])))
 
     # fork-to-fork chains: from every node that is a leaf or a fork up to the next fork
-    values = []
-    for start in np.nonzero(in_tree & ~is_trunk & (parent >= 0) & (n_children != 1))[0]:
-        chain = _chain_up(start, parent, is_trunk, n_children)
-        if edge[chain].sum() >= 0.2:
-            values.append(support(chain))
-    values = [v for v in values if v > 0]
-    if not values:
+    starts = np.nonzero(in_tree & ~is_trunk & (parent >= 0) & (n_children != 1))[0]
+    typical = typical_support((_chain_up(s, parent, is_trunk, n_children) for s in starts), points, edge, radius)
+    if typical <= 0:
         return
-    typical = float(np.median(values))
-    spurs = [(support(chain) / typical, chain, fork) for length, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children)
+    spurs = [(chain_support(chain) / typical, chain, fork)
+             for length, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children)
              if length <= SPARSE_SPUR_MAX_LENGTH]
     _fold(sorted((s for s in spurs if s[0] < min_support), key=lambda s: (s[0], s[1][0])), points, in_tree, n_children)
 
