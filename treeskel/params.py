@@ -281,6 +281,24 @@ class GraphParams(BaseModel):
     )
     tip_share_radius: float = Field(0.015, gt=0, le=0.2, description="Minor points this close to a node's points count as wood around it, m.")
     max_tip_cut: float = Field(0.5, ge=0, le=5, description="A leaf chain is cut back at most this far, m.")
+    contact_tip_gap: float = Field(
+        0.08, ge=0, le=1,
+        description="Two branch tips heading at each other are one branch reached from both ends through a contact "
+        "with another branch (a crossing) when their points touch (within max_gap) or, across a hole in the bark, when "
+        "their nodes are this close; the piece hanging at the contact is turned round and hung from the other tip "
+        "(treeskel.stages.contacts; 0: keep, the paper's behaviour), m. On the pruning seed sets the split tips that "
+        "touched lay 3 cm apart, those parted by a hole 7-14 cm; two tips of different branches heading for the "
+        "crown's centre lay 13 cm apart.",
+    )
+    contact_max_deviation_deg: float = Field(
+        45.0, ge=0, le=90, description="Largest angle between one tip's heading and the reverse of the other's, deg."
+    )
+    contact_opposite_cos: float = Field(
+        0.8, ge=0, le=1,
+        description="A branch leaving a junction within 12 cm with a cosine of at least this to the reverse of a piece "
+        "marks the junction as a contact (the crossing branch goes on beyond what it touches; at a fork nothing leaves "
+        "straight backward). On the pruning seed sets the pieces at a contact scored 0.84-0.99, those at a fork 0-0.55.",
+    )
 
 
 class GeometryParams(BaseModel):
@@ -488,5 +506,5 @@ PAPER_BEHAVIOUR = {
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0,
-              "min_tip_share": 0},
+              "min_tip_share": 0, "contact_tip_gap": 0},
 }

@@ -27,6 +27,7 @@ from treeskel.params import PipelineParams
 from treeskel.result import Result
 from treeskel.schema import ModelInfo, RunReport, StageTiming, TreeGraph
 from treeskel.stages.branch_nodes import cluster_branches, point_spacing
+from treeskel.stages.contacts import rejoin_contacts
 from treeskel.stages.finish import NodeSet, finish_nodes
 from treeskel.stages.graph import build_tree
 from treeskel.stages.halo import label_from_skeleton, sparse_halo
@@ -258,6 +259,11 @@ def skeletonise(
         thin = thin_tips(tree.parent, tree.reached, n_trunk, share, centres,
                          min_share=graph_params.min_tip_share, max_length=graph_params.max_tip_cut)
         tree = dataclasses.replace(tree, reached=tree.reached & ~thin, parent=np.where(thin, -1, tree.parent))
+    rejoined_parent, n_rejoined = rejoin_contacts(
+        tree.parent, tree.reached, n_trunk, centres, (tree.adjacency.i, tree.adjacency.j),
+        max_tip_gap=graph_params.contact_tip_gap,
+        max_deviation_deg=graph_params.contact_max_deviation_deg, min_opposite_cos=graph_params.contact_opposite_cos)
+    tree = dataclasses.replace(tree, parent=rejoined_parent)
     clock.stage("graph", _STAGES[2][1])
 
     # Stage 10: leading branches and labels.
@@ -313,6 +319,7 @@ def skeletonise(
         n_halo_points=int(halo.sum()),
         n_nodes_left_out=int((~tree.reached).sum()),
         n_tip_nodes_cut=int(thin.sum()),
+        n_contacts_rejoined=int(n_rejoined),
         n_segments=len(graph.segments),
         n_pruning_candidates=len(pruning.candidates),
     ))
@@ -366,7 +373,7 @@ def _root_only(cloud, pre, sub_labels, params, models, clock, started, warnings,
     clock.stage("minimal_result", 1.0)
     report = _report(cloud, pre, labels, params, models, clock, started, warnings, dict(
         n_subsample=int(len(xyz)), n_nodes=1, n_trunk_nodes=0, n_leading_branches=0, n_hole_bridges=0,
-        n_nodes_left_out=0, n_tip_nodes_cut=0, n_segments=0, n_pruning_candidates=0,
+        n_nodes_left_out=0, n_tip_nodes_cut=0, n_contacts_rejoined=0, n_segments=0, n_pruning_candidates=0,
     ))
     return Result(graph=graph, labels=labels, report=report, pruning=pruning)
 

@@ -1,0 +1,266 @@
+"""Stage 9c: a branch reached from both ends through a contact is hung back from its own base.
+
+Dijkstra from the trunk reaches every node by its shortest path. A branch whose bark passes
+another branch within the gap limit (a crossing or rubbing branch, the very thing a pruner looks
+for) is then reached from both ends: from its base, and through the contact. The shortest paths
+split it in the middle into two pieces whose tips face each other head-on, and the outer piece
+hangs from the branch it touches, pointing back toward its own base. Its cut would land at the
+contact, a metre from where the branch grows.
+
+Two leaf chains whose tips lie within ``max_tip_gap`` of each other, their last 10 cm pointing at
+each other within ``max_deviation_deg``, are such a split branch. Which of the two hangs at the
+contact: a branch that passes another goes on beyond it, so at the contact a branch leaves the
+same place in the opposite direction (the part of the crossing branch on the far side); at a fork
+no branch leaves straight backward. The piece with such an opposite branch at its junction (cosine
+of at least ``min_opposite_cos``) while the other piece has none is turned round and hung from the
+other piece's tip: the branch is one again, from its base. A pair where both or neither have one is
+left as it is.
+
+Examples
+--------
+A branch 0-1-2-3 from trunk node 0 passes a branch 4-5-9 and was reached through it: its outer
+part 7-8 hangs from 5 pointing back toward 3, and its part beyond, 6, hangs from 5 too. Afterwards
+8 hangs from 3, 7 from 8 and 6 from 7:
+
+>>> import numpy as np
+>>> centres = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [0.3, 0, 0],       # trunk, branch
+...                     [0.55, -0.3, 0], [0.55, 0, 0], [0.8, 0, 0],              # other branch, beyond
+...                     [0.45, 0, 0], [0.33, 0, 0], [0.55, 0.3, 0]], float)      # outer part, other's end
+>>> parent = np.array([-1, 0, 1, 2, 0, 4, 5, 5, 7, 5])
+>>> new, n = rejoin_contacts(parent, np.ones(10, bool), 1, centres, max_tip_gap=0.15,
+...                          max_deviation_deg=45, min_opposite_cos=0.8)
+>>> n, new.tolist()
+(1, [-1, 0, 1, 2, 0, 4, 7, 8, 3, 5])
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+#: Length of a tip's last stretch whose direction is its heading, m.
+TIP_SPAN = 0.1
+#: How far out a piece's and an opposite branch's directions are taken from their junction, m.
+LEAVE_SPAN = 0.3
+#: Junctions of an opposite branch within this of the piece's junction count (forks of the
+#: level-set graph near a contact spread over a few cm of the touched branch), m.
+OPPOSITE_REACH = 0.12
+#: Tips linked in the cluster graph (their points within the gap limit) pair up to this far apart
+#: between their centres, m (a few cluster lengths).
+LINKED_REACH = 0.15
+#: Each tip must lie this close to the line the other heads along, m (about a branch diameter).
+FACING_OFFSET = 0.04
+#: An opposite branch must run at least this far to have a direction, m.
+MIN_OPPOSITE_LENGTH = 0.08
+
+
+def _children(parent: np.ndarray, reached: np.ndarray) -> list[list[int]]:
+    kids: list[list[int]] = [[] for _ in parent]
+    for v in np.flatnonzero(reached & (parent >= 0)):
+        kids[int(parent[v])].append(int(v))
+    return kids
+
+
+def _heading(v: int, parent, centres, n_trunk: int) -> np.ndarray | None:
+    """Unit direction of the last ``TIP_SPAN`` up to leaf ``v``; None for a shorter chain."""
+    k, acc = v, 0.0
+    while parent[k] >= 0 and acc < TIP_SPAN:
+        acc += float(np.linalg.norm(centres[k] - centres[parent[k]]))
+        k = int(parent[k])
+    d = centres[v] - centres[k]
+    n = float(np.linalg.norm(d))
+    return d / n if n >= TIP_SPAN / 2 else None
+
+
+def _piece(v: int, parent, kids, n_trunk: int) -> tuple[list[int], int]:
+    """The chain from leaf ``v`` up to its junction (tip first) and the junction node."""
+    chain = [v]
+    while parent[chain[-1]] >= n_trunk and len(kids[parent[chain[-1]]]) == 1:
+        chain.append(int(parent[chain[-1]]))
+    return chain, int(parent[chain[-1]])
+
+
+def _outward(start: int, junction: int, kids, centres, weight) -> np.ndarray | None:
+    """Direction from ``junction`` to the node ``LEAVE_SPAN`` down the heaviest path from ``start``."""
+    k = start
+    while np.linalg.norm(centres[k] - centres[junction]) < LEAVE_SPAN and kids[k]:
+        k = max(kids[k], key=lambda c: (weight[c], -c))
+    d = centres[k] - centres[junction]
+    n = float(np.linalg.norm(d))
+    return d / n if n >= MIN_OPPOSITE_LENGTH else None
+
+
+def _subtree_size(parent: np.ndarray, reached: np.ndarray, kids) -> np.ndarray:
+    size = reached.astype(np.int64)
+    order = []
+    stack = [int(v) for v in np.flatnonzero(reached & (parent < 0))]
+    while stack:
+        v = stack.pop()
+        order.append(v)
+        stack.extend(kids[v])
+    for v in reversed(order):
+        if parent[v] >= 0:
+            size[parent[v]] += size[v]
+    return size
+
+
+def _incoming(j: int, parent, centres) -> np.ndarray | None:
+    """Unit direction in which the tree arrives at node ``j`` over its last ``TIP_SPAN``."""
+    k, acc = j, 0.0
+    while parent[k] >= 0 and acc < TIP_SPAN:
+        acc += float(np.linalg.norm(centres[k] - centres[parent[k]]))
+        k = int(parent[k])
+    d = centres[j] - centres[k]
+    n = float(np.linalg.norm(d))
+    return d / n if n > 1e-9 else None
+
+
+def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tree: cKDTree,
+              n_trunk: int, max_weight: int, min_cos: float) -> tuple[float, int]:
+    """Largest cosine between the piece's outward direction and the reverse of another branch leaving a
+    fork within ``OPPOSITE_REACH`` of its junction; and the first node of the best such branch that
+    can be the crossing branch's part beyond the contact (-1: none): leaving at a cosine of at least
+    ``min_cos``, at most ``max_weight`` nodes (the end of the branch, not a limb bigger than all of it)
+    and not the way the piece hangs from the tree."""
+    own = _outward(chain[-1], junction, kids, centres, weight)
+    if own is None:
+        return 0.0, -1
+    mine = set(chain)
+    best, best_light, best_w = 0.0, 0.0, -1
+    for j in tree.query_ball_point(centres[junction], OPPOSITE_REACH):
+        if len(kids[j]) < 2:
+            continue
+        # The child that carries the parent on is not a branch leaving it: an inward branch leaves
+        # its scaffold backward against the scaffold's own continuation.
+        incoming = _incoming(j, parent, centres)
+        dirs = {w: _outward(w, j, kids, centres, weight) for w in kids[j]}
+        carries = max((w for w in kids[j] if dirs[w] is not None), key=lambda w: (float(dirs[w] @ incoming), -w),
+                      default=-1) if incoming is not None else -1
+        for w in kids[j]:
+            if w in mine or w < n_trunk or w == carries or dirs[w] is None:
+                continue
+            cos = float(-(dirs[w] @ own))
+            best = max(best, cos)
+            # what can hang from the branch's end: light, and not the way the piece hangs from the tree
+            if cos > best_light and weight[w] <= max_weight and not _is_ancestor(w, junction, parent):
+                best_light, best_w = cos, w
+    return best, best_w if best_light >= min_cos else -1
+
+
+def _is_ancestor(a: int, v: int, parent) -> bool:
+    while v >= 0:
+        if v == a:
+            return True
+        v = int(parent[v])
+    return False
+
+
+def rejoin_contacts(
+    parent: np.ndarray,
+    reached: np.ndarray,
+    n_trunk: int,
+    centres: np.ndarray,
+    linked: tuple[np.ndarray, np.ndarray] | None = None,
+    *,
+    max_tip_gap: float,
+    max_deviation_deg: float,
+    min_opposite_cos: float,
+) -> tuple[np.ndarray, int]:
+    """Parents with every branch split at a contact hung back from its base (module docstring).
+
+    Parameters
+    ----------
+    parent, reached : ndarray of shape (n,)
+        The node tree (trunk nodes are ``0 .. n_trunk-1``).
+    n_trunk : int
+    centres : ndarray of shape (n, 3)
+    linked : (ndarray, ndarray), optional
+        Node pairs whose points lie within the graph's gap limit (:attr:`NodeTree.adjacency`): two
+        tips linked so are one branch at up to ``LINKED_REACH`` between their centres.
+    max_tip_gap : float
+        Tips not linked and further apart are not one branch, m (0: the stage does nothing). A hole
+        in the bark can part the two ends of a split branch; two tips a hole's width apart that both
+        head for the crown's centre are two branches.
+    max_deviation_deg : float
+        Largest angle between one tip's heading and the reverse of the other's, deg.
+    min_opposite_cos : float
+        Cosine from which a branch leaving a junction counts as leaving it straight backward.
+
+    Returns
+    -------
+    parent : ndarray of shape (n,)
+        A new array; the input is not changed.
+    n_rejoined : int
+        How many branches were hung back.
+    """
+    parent = parent.copy()
+    if max_tip_gap <= 0:
+        return parent, 0
+    kids = _children(parent, reached)
+    leaves = [v for v in range(n_trunk, len(parent)) if reached[v] and parent[v] >= 0 and not kids[v]]
+    if len(leaves) < 2:
+        return parent, 0
+    heading = {v: _heading(v, parent, centres, n_trunk) for v in leaves}
+    leaves = [v for v in leaves if heading[v] is not None]
+    if len(leaves) < 2:
+        return parent, 0
+    cos_dev = np.cos(np.radians(max_deviation_deg))
+    tips = cKDTree(centres[leaves])
+    is_leaf = np.zeros(len(parent), bool)
+    is_leaf[leaves] = True
+    link: set[tuple[int, int]] = set()
+    if linked is not None:
+        li, lj = np.asarray(linked[0]), np.asarray(linked[1])
+        both = is_leaf[li] & is_leaf[lj]
+        link = {(int(min(x, y)), int(max(x, y))) for x, y in zip(li[both], lj[both], strict=True)}
+    pairs = []
+    for i, j in sorted(tips.query_pairs(max(max_tip_gap, LINKED_REACH))):
+        a, c = leaves[i], leaves[j]
+        gap = centres[c] - centres[a]
+        if (min(a, c), max(a, c)) not in link and float(np.linalg.norm(gap)) > max_tip_gap:
+            continue
+        # facing each other: each tip lies near the line the other one heads along
+        offset = max(float(np.linalg.norm(np.cross(gap, heading[a]))), float(np.linalg.norm(np.cross(gap, heading[c]))))
+        if float(-(heading[a] @ heading[c])) >= cos_dev and offset <= FACING_OFFSET:
+            pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c))
+    if not pairs:
+        return parent, 0
+    weight = _subtree_size(parent, reached, kids)
+    nodes = cKDTree(centres)
+    used: set[int] = set()
+    n = 0
+    for _, a, c in sorted(pairs):
+        piece_a, ja = _piece(a, parent, kids, n_trunk)
+        piece_c, jc = _piece(c, parent, kids, n_trunk)
+        if used & (set(piece_a) | set(piece_c)) or set(piece_a) & set(piece_c):
+            continue
+        size = len(piece_a) + len(piece_c)
+        opp_a, beyond_a = _opposite(piece_a, ja, parent, kids, centres, weight, nodes, n_trunk, size, min_opposite_cos)
+        opp_c, beyond_c = _opposite(piece_c, jc, parent, kids, centres, weight, nodes, n_trunk, size, min_opposite_cos)
+        if (opp_a >= min_opposite_cos) == (opp_c >= min_opposite_cos):
+            continue  # both or neither look like a contact: no telling which end the branch grows from
+        if opp_c >= min_opposite_cos:
+            keep, turn, tip, turned_j, beyond = a, piece_c, c, jc, beyond_c
+        else:
+            keep, turn, tip, turned_j, beyond = c, piece_a, a, ja, beyond_a
+        if _is_ancestor(turn[-1], keep, parent) or beyond in used:
+            continue
+        # Reverse the chain: its tip hangs from the kept tip, each node from the one that was its child.
+        kids[turned_j].remove(turn[-1])
+        for up, down in zip(turn[1:], turn[:-1], strict=False):
+            kids[down].append(up)
+            kids[up].remove(down)
+            parent[up] = down
+        parent[tip] = keep
+        kids[keep].append(tip)
+        # The branch leaving the contact straight on is the crossing branch's part beyond what it
+        # touches: it hangs from the branch's new end there.
+        end = turn[-1]
+        if beyond >= 0 and not _is_ancestor(beyond, end, parent):
+            kids[int(parent[beyond])].remove(beyond)
+            parent[beyond] = end
+            kids[end].append(beyond)
+        used.update(turn)
+        used.update((keep, beyond))
+        n += 1
+    return parent, n
