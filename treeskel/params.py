@@ -282,13 +282,13 @@ class GraphParams(BaseModel):
     tip_share_radius: float = Field(0.015, gt=0, le=0.2, description="Minor points this close to a node's points count as wood around it, m.")
     max_tip_cut: float = Field(0.5, ge=0, le=5, description="A leaf chain is cut back at most this far, m.")
     contact_tip_gap: float = Field(
-        0.08, ge=0, le=1,
-        description="Two branch tips heading at each other are one branch reached from both ends through a contact "
-        "with another branch (a crossing) when their points touch (within max_gap) or, across a hole in the bark, when "
-        "their nodes are this close; the piece hanging at the contact is turned round and hung from the other tip "
-        "(treeskel.stages.contacts; 0: keep, the paper's behaviour), m. On the pruning seed sets the split tips that "
-        "touched lay 3 cm apart, those parted by a hole 7-14 cm; two tips of different branches heading for the "
-        "crown's centre lay 13 cm apart.",
+        0.15, ge=0, le=1,
+        description="Two branch tips this close (between their nodes), heading at each other, are one branch reached "
+        "from both ends through a contact with another branch (a crossing); the piece hanging at the contact is turned "
+        "round and hung from the other tip (treeskel.stages.contacts; 0: keep, the paper's behaviour), m. Tips whose "
+        "points do not touch (a hole between them) count only when the crossing branch's part beyond the contact is "
+        "found. On the pruning seed sets the split tips that touched lay 3 cm apart, those parted by a hole 7-14 cm; "
+        "two tips of different branches heading for the crown's centre lay 13 cm apart.",
     )
     contact_max_deviation_deg: float = Field(
         45.0, ge=0, le=90, description="Largest angle between one tip's heading and the reverse of the other's, deg."

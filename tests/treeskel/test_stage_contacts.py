@@ -6,7 +6,7 @@ import pytest
 from treeskel.params import PipelineParams
 from treeskel.stages.contacts import rejoin_contacts
 
-KW = dict(max_tip_gap=0.08, max_deviation_deg=45.0, min_opposite_cos=0.8)
+KW = dict(max_tip_gap=0.15, max_deviation_deg=45.0, min_opposite_cos=0.8)
 
 
 def _line(a, b, n):
@@ -72,14 +72,25 @@ def test_without_a_branch_going_on_beyond_there_is_no_telling_which_end_grows_an
     assert n == 0 and np.array_equal(new, parent)
 
 
-def test_tips_a_hole_apart_pair_only_when_linked_or_within_the_gap():
+def test_tips_a_hole_apart_pair_only_when_the_part_beyond_is_found_or_their_points_touch():
     parent, centres, ids = _crossing(gap=0.12)
     reached = np.ones(len(parent), bool)
-    assert rejoin_contacts(parent, reached, 1, centres, **KW)[1] == 0
+    # not linked, but D goes on beyond the contact: one branch
+    new, n = rejoin_contacts(parent, reached, 1, centres, **KW)
+    assert n == 1 and new[ids["c"][-1]] == ids["a"][-1] and new[ids["d"][0]] == ids["c"][0]
+    # make D a limb bigger than the whole branch: still evidence of a contact, but not the branch's end
+    d_end = ids["d"][-1]
+    extra = np.linspace(centres[d_end] + [0.05, 0, 0], centres[d_end] + [1.5, 0, 0], 30)
+    parent2 = np.concatenate([parent, [d_end], len(parent) + np.arange(29)])
+    centres2 = np.vstack([centres, extra])
+    reached2 = np.ones(len(parent2), bool)
+    assert rejoin_contacts(parent2, reached2, 1, centres2, **KW)[1] == 0  # across a hole: not enough
     linked = (np.array([ids["a"][-1]]), np.array([ids["c"][-1]]))
-    new, n = rejoin_contacts(parent, reached, 1, centres, linked, **KW)
+    new, n = rejoin_contacts(parent2, reached2, 1, centres2, linked, **KW)
     assert n == 1 and new[ids["c"][-1]] == ids["a"][-1]
-    assert rejoin_contacts(parent, reached, 1, centres, **(KW | {"max_tip_gap": 0.13}))[1] == 1
+    assert new[ids["d"][0]] == parent[ids["d"][0]]  # the limb stays where it grows
+    # beyond the gap limit nothing pairs
+    assert rejoin_contacts(parent, reached, 1, centres, linked, **(KW | {"max_tip_gap": 0.1}))[1] == 0
 
 
 def test_tips_not_heading_at_each_other_are_two_branches():

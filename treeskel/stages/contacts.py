@@ -8,13 +8,18 @@ hangs from the branch it touches, pointing back toward its own base. Its cut wou
 contact, a metre from where the branch grows.
 
 Two leaf chains whose tips lie within ``max_tip_gap`` of each other, their last 10 cm pointing at
-each other within ``max_deviation_deg``, are such a split branch. Which of the two hangs at the
-contact: a branch that passes another goes on beyond it, so at the contact a branch leaves the
-same place in the opposite direction (the part of the crossing branch on the far side); at a fork
-no branch leaves straight backward. The piece with such an opposite branch at its junction (cosine
-of at least ``min_opposite_cos``) while the other piece has none is turned round and hung from the
-other piece's tip: the branch is one again, from its base. A pair where both or neither have one is
-left as it is.
+each other within ``max_deviation_deg`` and each tip within 4 cm of the line the other heads along,
+are such a split branch. Which of the two hangs at the contact: a branch that passes another goes on
+beyond it, so at the contact a branch leaves the same place in the opposite direction (the part of
+the crossing branch on the far side); at a fork no branch leaves straight backward (the parent's own
+continuation aside: an inward branch leaves its scaffold backward against it). The piece with such
+an opposite branch at its junction (cosine of at least ``min_opposite_cos``) while the other piece
+has none is turned round and hung from the other piece's tip, and the branch going on beyond the
+contact, when it is no bigger than the two pieces together, from the branch's new end there: the
+branch is one again, from its base. A pair where both or neither have one is left as it is. Tips
+whose points do not touch (a hole in the bark between them) count only when that part beyond the
+contact is found: two tips a hole's width apart that both head for the crown's centre are two
+branches.
 
 Examples
 --------
@@ -45,9 +50,6 @@ LEAVE_SPAN = 0.3
 #: Junctions of an opposite branch within this of the piece's junction count (forks of the
 #: level-set graph near a contact spread over a few cm of the touched branch), m.
 OPPOSITE_REACH = 0.12
-#: Tips linked in the cluster graph (their points within the gap limit) pair up to this far apart
-#: between their centres, m (a few cluster lengths).
-LINKED_REACH = 0.15
 #: Each tip must lie this close to the line the other heads along, m (about a branch diameter).
 FACING_OFFSET = 0.04
 #: An opposite branch must run at least this far to have a direction, m.
@@ -175,12 +177,12 @@ def rejoin_contacts(
     n_trunk : int
     centres : ndarray of shape (n, 3)
     linked : (ndarray, ndarray), optional
-        Node pairs whose points lie within the graph's gap limit (:attr:`NodeTree.adjacency`): two
-        tips linked so are one branch at up to ``LINKED_REACH`` between their centres.
+        Node pairs whose points lie within the graph's gap limit (:attr:`NodeTree.adjacency`). Two
+        tips not linked so (a hole in the bark between them) are one branch only when the part of it
+        beyond the contact is found too: two tips a hole's width apart that both head for the crown's
+        centre are two branches. Without it, every pair counts as not linked.
     max_tip_gap : float
-        Tips not linked and further apart are not one branch, m (0: the stage does nothing). A hole
-        in the bark can part the two ends of a split branch; two tips a hole's width apart that both
-        head for the crown's centre are two branches.
+        Tips further apart (between their nodes) are not one branch, m (0: the stage does nothing).
     max_deviation_deg : float
         Largest angle between one tip's heading and the reverse of the other's, deg.
     min_opposite_cos : float
@@ -214,22 +216,20 @@ def rejoin_contacts(
         both = is_leaf[li] & is_leaf[lj]
         link = {(int(min(x, y)), int(max(x, y))) for x, y in zip(li[both], lj[both], strict=True)}
     pairs = []
-    for i, j in sorted(tips.query_pairs(max(max_tip_gap, LINKED_REACH))):
+    for i, j in sorted(tips.query_pairs(max_tip_gap)):
         a, c = leaves[i], leaves[j]
         gap = centres[c] - centres[a]
-        if (min(a, c), max(a, c)) not in link and float(np.linalg.norm(gap)) > max_tip_gap:
-            continue
         # facing each other: each tip lies near the line the other one heads along
         offset = max(float(np.linalg.norm(np.cross(gap, heading[a]))), float(np.linalg.norm(np.cross(gap, heading[c]))))
         if float(-(heading[a] @ heading[c])) >= cos_dev and offset <= FACING_OFFSET:
-            pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c))
+            pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c, (min(a, c), max(a, c)) in link))
     if not pairs:
         return parent, 0
     weight = _subtree_size(parent, reached, kids)
     nodes = cKDTree(centres)
     used: set[int] = set()
     n = 0
-    for _, a, c in sorted(pairs):
+    for _, a, c, touching in sorted(pairs):
         piece_a, ja = _piece(a, parent, kids, n_trunk)
         piece_c, jc = _piece(c, parent, kids, n_trunk)
         if used & (set(piece_a) | set(piece_c)) or set(piece_a) & set(piece_c):
@@ -244,6 +244,10 @@ def rejoin_contacts(
         else:
             keep, turn, tip, turned_j, beyond = c, piece_a, a, ja, beyond_a
         if _is_ancestor(turn[-1], keep, parent) or beyond in used:
+            continue
+        if not touching and beyond < 0:
+            # Across a hole, two tips heading at each other may be two branches (say, both making
+            # for the crown's centre): only the part beyond the contact, found, tells it is one.
             continue
         # Reverse the chain: its tip hangs from the kept tip, each node from the one that was its child.
         kids[turned_j].remove(turn[-1])
