@@ -252,6 +252,11 @@ def skeletonise(
         warnings.append(f"sparse cloud (median point spacing {100 * spacing:.1f} cm): clusters linked at {100 * gap:.1f} cm instead of {100 * graph_params.max_gap:.1f} cm")
         graph_params = graph_params.model_copy(update={"max_gap": gap, "bridge_max_gap": max(graph_params.bridge_max_gap, 2 * gap)})
     tree = build_tree(xyz[in_graph], node_of_sub[in_graph], centres, n_trunk, graph_params)
+    rejoined_parent, n_rejoined = rejoin_contacts(
+        tree.parent, tree.reached, n_trunk, centres, (tree.adjacency.i, tree.adjacency.j),
+        max_tip_gap=graph_params.contact_tip_gap,
+        max_deviation_deg=graph_params.contact_max_deviation_deg, min_opposite_cos=graph_params.contact_opposite_cos)
+    tree = dataclasses.replace(tree, parent=rejoined_parent)
     thin = np.zeros(len(centres), bool)
     if graph_params.min_tip_share > 0:
         share = major_share(xyz[in_graph], node_of_sub[in_graph], xyz[sub_labels == L.MINOR], len(centres),
@@ -259,11 +264,6 @@ def skeletonise(
         thin = thin_tips(tree.parent, tree.reached, n_trunk, share, centres,
                          min_share=graph_params.min_tip_share, max_length=graph_params.max_tip_cut)
         tree = dataclasses.replace(tree, reached=tree.reached & ~thin, parent=np.where(thin, -1, tree.parent))
-    rejoined_parent, n_rejoined = rejoin_contacts(
-        tree.parent, tree.reached, n_trunk, centres, (tree.adjacency.i, tree.adjacency.j),
-        max_tip_gap=graph_params.contact_tip_gap,
-        max_deviation_deg=graph_params.contact_max_deviation_deg, min_opposite_cos=graph_params.contact_opposite_cos)
-    tree = dataclasses.replace(tree, parent=rejoined_parent)
     clock.stage("graph", _STAGES[2][1])
 
     # Stage 10: leading branches and labels.

@@ -1,4 +1,4 @@
-"""Stage 9c: a branch split at a contact and reached from both ends is hung back from its base."""
+"""Stage 9b: a branch split at a contact and reached from both ends is hung back from its base."""
 
 import numpy as np
 import pytest
@@ -33,6 +33,13 @@ def _crossing(gap: float = 0.04, beyond: bool = True):
     c = chain(_line([0.86, 0, 0], [0.5 + gap, 0, 0], 8), s[-1])
     d = chain(_line([0.95, 0, 0], [1.2, 0, 0], 6), s[-1]) if beyond else []
     return np.array(parent), np.array(pts), dict(a=a, s=s, s2=s2, c=c, d=d)
+
+
+def _heavy_beyond(parent, centres, ids):
+    """The scene with D grown on by 1.5 m: a limb bigger than the whole crossing branch."""
+    d_end = ids["d"][-1]
+    extra = np.linspace(centres[d_end] + [0.05, 0, 0], centres[d_end] + [1.5, 0, 0], 30)
+    return np.concatenate([parent, [d_end], len(parent) + np.arange(29)]), np.vstack([centres, extra])
 
 
 def _is_tree(parent, reached):
@@ -79,10 +86,7 @@ def test_tips_a_hole_apart_pair_only_when_the_part_beyond_is_found_or_their_poin
     new, n = rejoin_contacts(parent, reached, 1, centres, **KW)
     assert n == 1 and new[ids["c"][-1]] == ids["a"][-1] and new[ids["d"][0]] == ids["c"][0]
     # make D a limb bigger than the whole branch: still evidence of a contact, but not the branch's end
-    d_end = ids["d"][-1]
-    extra = np.linspace(centres[d_end] + [0.05, 0, 0], centres[d_end] + [1.5, 0, 0], 30)
-    parent2 = np.concatenate([parent, [d_end], len(parent) + np.arange(29)])
-    centres2 = np.vstack([centres, extra])
+    parent2, centres2 = _heavy_beyond(parent, centres, ids)
     reached2 = np.ones(len(parent2), bool)
     assert rejoin_contacts(parent2, reached2, 1, centres2, **KW)[1] == 0  # across a hole: not enough
     linked = (np.array([ids["a"][-1]]), np.array([ids["c"][-1]]))
@@ -93,13 +97,55 @@ def test_tips_a_hole_apart_pair_only_when_the_part_beyond_is_found_or_their_poin
     assert rejoin_contacts(parent, reached, 1, centres, linked, **(KW | {"max_tip_gap": 0.1}))[1] == 0
 
 
+def test_tips_off_each_others_line_are_two_branches():
+    parent, centres, ids = _crossing()
+    # move C's last 10 cm 5 cm sideways: the tips still head at each other, but past each other
+    c = ids["c"]
+    centres[c[-3:]] += [0, 0.05, 0]
+    assert rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)[1] == 0
+
+
 def test_tips_not_heading_at_each_other_are_two_branches():
     parent, centres, ids = _crossing()
-    # bend C's tip off the line: its last 10 cm head 60 deg away from A's tip
+    # C's last 10 cm come in 70 deg off A's line to a tip 1 cm beyond A's
     c = ids["c"]
-    centres[c[-1]] = centres[c[-2]] + 0.05 * np.array([-0.5, 0.866, 0])
-    new, n = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)
-    assert n == 0
+    tip = centres[ids["a"][-1]] + [0.01, 0, 0]
+    heading = np.array([-np.cos(np.radians(70)), -np.sin(np.radians(70)), 0])
+    centres[c[-3:]] = tip - np.outer([0.1, 0.05, 0.0], heading)
+    assert rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)[1] == 0
+    assert rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **(KW | {"max_deviation_deg": 80}))[1] == 1
+
+
+@pytest.mark.parametrize("heavy", [False, True])
+def test_two_split_branches_in_one_tree_are_both_rejoined(heavy):
+    one, centres, ids = _crossing(gap=0.04)
+    if heavy:  # no part beyond to move: the tips touch, and that suffices
+        one, centres = _heavy_beyond(one, centres, ids)
+    n = len(one)
+    # two copies of the scene, the second 3 m higher on a second trunk node
+    parent = np.concatenate([[-1, 0], np.where(one[1:] == 0, 0, one[1:] + 1), np.where(one[1:] == 0, 1, one[1:] + n)])
+    xyz = np.vstack([centres[0], centres[0] + [0, 0, 3.0], centres[1:], centres[1:] + [0, 0, 3.0]])
+    a, c = ids["a"][-1], ids["c"][-1]
+    linked = (np.array([a + 1, a + n]), np.array([c + 1, c + n]))
+    new, k = rejoin_contacts(parent, np.ones(len(parent), bool), 2, xyz, linked, **KW)
+    assert k == 2
+    assert new[c + 1] == a + 1 and new[c + n] == a + n
+
+
+def test_a_piece_hanging_from_the_trunk_is_never_turned():
+    # a scaffold leaving the trunk on the side opposite the branch is no sign of a contact
+    parent, centres, ids = _crossing(beyond=False)
+    e = np.linspace([-0.05, 0, 0], [-0.6, 0, 0], 12)
+    parent = np.concatenate([parent, [0], len(parent) + np.arange(11)])
+    centres = np.vstack([centres, e])
+    new, k = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)
+    assert k == 0 and np.array_equal(new, parent)
+    # ... and with the part beyond the contact in place, the branch is still rejoined from its base
+    parent, centres, ids = _crossing()
+    parent = np.concatenate([parent, [0], len(parent) + np.arange(11)])
+    centres = np.vstack([centres, e])
+    new, k = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)
+    assert k == 1 and new[ids["c"][-1]] == ids["a"][-1]
 
 
 def test_off_returns_a_copy():
@@ -108,19 +154,35 @@ def test_off_returns_a_copy():
     assert n == 0 and np.array_equal(new, parent) and new is not parent
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_random_trees_stay_trees(seed):
-    rng = np.random.default_rng(seed)
-    n = 300
-    parent = np.full(n, -1)
-    centres = np.zeros((n, 3))
-    for v in range(1, n):
-        parent[v] = rng.integers(0, v)
-        centres[v] = centres[parent[v]] + rng.normal(0, 0.05, 3)
-    reached = np.ones(n, bool)
-    new, k = rejoin_contacts(parent, reached, 1, centres, **(KW | {"max_tip_gap": 0.3, "min_opposite_cos": 0.3}))
-    assert _is_tree(new, reached)
-    assert (new[1:] >= 0).all()
+def test_random_trees_stay_trees():
+    total = 0
+    for seed in range(30):
+        rng = np.random.default_rng(seed)
+        n, n_trunk = 400, 3
+        parent = np.full(n, -1)
+        parent[1:n_trunk] = np.arange(n_trunk - 1)
+        centres = np.zeros((n, 3))
+        centres[:n_trunk, 2] = np.arange(n_trunk) * 0.3
+        for v in range(n_trunk, n):
+            parent[v] = rng.integers(0, v)
+            centres[v] = centres[parent[v]] + rng.normal(0, 0.05, 3)
+        reached = rng.random(n) > 0.05
+        reached[:n_trunk] = True
+        for v in range(n_trunk, n):  # a node under an unreached one is unreached too
+            if not reached[parent[v]]:
+                reached[v] = False
+        parent = np.where(reached, parent, -1)
+        parent[0] = -1
+        linked = (rng.integers(n_trunk, n, 200), rng.integers(n_trunk, n, 200))
+        before = parent.copy()
+        new, k = rejoin_contacts(parent, reached, n_trunk, centres, linked,
+                                 **(KW | {"max_tip_gap": 0.3, "min_opposite_cos": 0.3, "max_deviation_deg": 60}))
+        total += k
+        assert np.array_equal(parent, before)
+        assert _is_tree(new, reached)
+        assert np.array_equal(new[:n_trunk], parent[:n_trunk])
+        assert (new[~reached] == -1).all() and reached[new[reached & (new >= 0)]].all()
+    assert total > 0
 
 
 def test_the_paper_profile_turns_it_off_and_the_default_is_on():

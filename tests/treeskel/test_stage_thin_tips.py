@@ -1,4 +1,4 @@
-"""Stage 9b: branch ends and side spurs that run on into shoots are cut back."""
+"""Stage 9c: branch ends and side spurs that run on into shoots are cut back."""
 
 import numpy as np
 import pytest

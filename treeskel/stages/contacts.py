@@ -1,4 +1,4 @@
-"""Stage 9c: a branch reached from both ends through a contact is hung back from its own base.
+"""Stage 9b: a branch reached from both ends through a contact is hung back from its own base.
 
 Dijkstra from the trunk reaches every node by its shortest path. A branch whose bark passes
 another branch within the gap limit (a crossing or rubbing branch, the very thing a pruner looks
@@ -129,9 +129,9 @@ def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tr
         return 0.0, -1
     mine = set(chain)
     best, best_light, best_w = 0.0, 0.0, -1
-    for j in tree.query_ball_point(centres[junction], OPPOSITE_REACH):
-        if len(kids[j]) < 2:
-            continue
+    for j in sorted(tree.query_ball_point(centres[junction], OPPOSITE_REACH)):
+        if len(kids[j]) < 2 or j < n_trunk:
+            continue  # scaffolds leave the trunk on opposite sides as a rule
         # The child that carries the parent on is not a branch leaving it: an inward branch leaves
         # its scaffold backward against the scaffold's own continuation.
         incoming = _incoming(j, parent, centres)
@@ -243,8 +243,8 @@ def rejoin_contacts(
             keep, turn, tip, turned_j, beyond = a, piece_c, c, jc, beyond_c
         else:
             keep, turn, tip, turned_j, beyond = c, piece_a, a, ja, beyond_a
-        if _is_ancestor(turn[-1], keep, parent) or beyond in used:
-            continue
+        if turned_j < n_trunk or _is_ancestor(turn[-1], keep, parent) or beyond in used:
+            continue  # a piece hanging from the trunk is reached from its base
         if not touching and beyond < 0:
             # Across a hole, two tips heading at each other may be two branches (say, both making
             # for the crown's centre): only the part beyond the contact, found, tells it is one.
@@ -265,6 +265,6 @@ def rejoin_contacts(
             parent[beyond] = end
             kids[end].append(beyond)
         used.update(turn)
-        used.update((keep, beyond))
+        used.update((keep, beyond) if beyond >= 0 else (keep,))
         n += 1
     return parent, n

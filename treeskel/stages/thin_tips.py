@@ -1,4 +1,4 @@
-"""Stage 9b: branch ends that run on into shoots are cut back to where the major wood ends.
+"""Stage 9c: branch ends that run on into shoots are cut back to where the major wood ends.
 
 A major branch does not stop: it thins into a shoot, and the major/minor forest decides where one
 becomes the other point by point, voxel by voxel. Along the shoot its calls are mixed, so a few
