@@ -104,6 +104,24 @@ def test_crossing_fires_on_touching_branches_only():
     assert "crossing" not in fired0
 
 
+def test_the_arms_of_a_narrow_fork_are_not_crossing():
+    # two thick laterals from one node, 12 deg apart: their bark stays within 3 cm for half a metre,
+    # far enough along the tree to pass the path test, but they never came together
+    def fork(b, sc):
+        j = b.along(sc[0], 1.0)
+        b.branch(j, elevation=20, azimuth=90, length=0.9, r0=0.03, r1=0.02)
+        return b.branch(j, elevation=32, azimuth=90, length=0.9, r0=0.03, r1=0.02)
+
+    g, _ = _tree_with(fork)
+    _, fired = _fired(g, "crossing", crossing_min_convergence=0)
+    assert "crossing" in fired
+    _, fired = _fired(g, "crossing")
+    assert "crossing" not in fired
+    # a branch aimed at a scaffold from another still is
+    _, fired = _fired(_crossing_tree(0.005)[0], "crossing", crossing_min_convergence=0.1)
+    assert "crossing" in fired
+
+
 def test_crowded_fires_on_close_same_side_laterals():
     def close(b, sc):
         b.branch(b.along(sc[0], 1.0), elevation=50, azimuth=40, length=0.8, r0=0.016, r1=0.01)

@@ -164,6 +164,17 @@ def _lca_depth(ctx: Context, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return t.depth[lca]
 
 
+def _up_to_depth(t, nodes: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """For each node, its first ancestor (or itself) no deeper than the given depth."""
+    out = np.asarray(nodes, dtype=np.int64).copy()
+    for n, d in enumerate(depth):
+        v = int(out[n])
+        while t.parent[v] >= 0 and t.depth[v] > d:
+            v = int(t.parent[v])
+        out[n] = v
+    return out
+
+
 def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: float = 0.02) -> Hits:
     """Pairs of branch pieces closer than their radii plus a gap, near in space but far along the tree."""
     t = ctx.topo
@@ -197,6 +208,16 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
     path = depth[i] + depth[j] - 2 * _lca_depth(ctx, child[edge[i]], child[edge[j]])
     far = (path >= p.crossing_min_path) & (path >= p.crossing_path_ratio * dist)
     i, j, clear = i[far], j[far], clear[far]
+    if p.crossing_min_convergence > 0 and len(i):
+        # Rubbing branches came together: halfway back to their common fork they were further apart.
+        # The arms of a narrow fork of thick branches stay within their radii plus the gap for a
+        # while and pass the path test; they are as close or closer halfway back.
+        lca = _lca_depth(ctx, child[edge[i]], child[edge[j]])
+        ma = _up_to_depth(t, child[edge[i]], (depth[i] + lca) / 2)
+        mb = _up_to_depth(t, child[edge[j]], (depth[j] + lca) / 2)
+        halfway = np.linalg.norm(t.pos[ma] - t.pos[mb], axis=1) - ctx.radius[ma] - ctx.radius[mb]
+        came = halfway >= clear + p.crossing_min_convergence
+        i, j, clear = i[came], j[came], clear[came]
     hits: Hits = {}
     best: dict[int, tuple[float, int]] = {}
     for ii, jj, c in zip(i, j, clear, strict=True):
