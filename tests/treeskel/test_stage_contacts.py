@@ -188,3 +188,20 @@ def test_random_trees_stay_trees():
 def test_the_paper_profile_turns_it_off_and_the_default_is_on():
     assert PipelineParams.paper().graph.contact_tip_gap == 0
     assert PipelineParams().graph.contact_tip_gap > 0
+
+
+def test_the_pipeline_rejoins_a_planted_crossing_branch_and_counts_it():
+    # seed 2203 plants a branch aimed across the crown at a neighbouring scaffold: with perfect
+    # labels the shortest paths split it at the contact, and the stage hangs it back from its base
+    from treeskel.oracle import oracle_preprocess
+    from treeskel.pipeline import skeletonise
+    from treeskel.synth import SynthParams, make_tree
+
+    tree = make_tree(SynthParams(seed=2203, n_points=200_000))
+    pre = oracle_preprocess(tree)
+    on = skeletonise(tree.cloud, pre)
+    off = skeletonise(tree.cloud, pre, PipelineParams.model_validate({"graph": {"contact_tip_gap": 0}}))
+    assert on.report.counts["n_contacts_rejoined"] >= 1
+    assert off.report.counts["n_contacts_rejoined"] == 0
+    # the turned piece changes hands: some points move to another leading branch
+    assert (on.labels != off.labels).any()
