@@ -205,14 +205,14 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
     i, j, dist, clear = i[close], j[close], dist[close], clear[close]
     if len(i) == 0:
         return {}
-    path = depth[i] + depth[j] - 2 * _lca_depth(ctx, child[edge[i]], child[edge[j]])
+    lca = _lca_depth(ctx, child[edge[i]], child[edge[j]])
+    path = depth[i] + depth[j] - 2 * lca
     far = (path >= p.crossing_min_path) & (path >= p.crossing_path_ratio * dist)
-    i, j, clear = i[far], j[far], clear[far]
+    i, j, clear, lca = i[far], j[far], clear[far], lca[far]
     if p.crossing_min_convergence > 0 and len(i):
         # Rubbing branches came together: halfway back to their common fork they were further apart.
         # The arms of a narrow fork of thick branches stay within their radii plus the gap for a
         # while and pass the path test; they are as close or closer halfway back.
-        lca = _lca_depth(ctx, child[edge[i]], child[edge[j]])
         ma = _up_to_depth(t, child[edge[i]], (depth[i] + lca) / 2)
         mb = _up_to_depth(t, child[edge[j]], (depth[j] + lca) / 2)
         halfway = np.linalg.norm(t.pos[ma] - t.pos[mb], axis=1) - ctx.radius[ma] - ctx.radius[mb]

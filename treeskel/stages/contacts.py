@@ -43,6 +43,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from treeskel.stages.leading import depth_order
+
 #: Length of a tip's last stretch whose direction is its heading, m.
 TIP_SPAN = 0.1
 #: How far out a piece's and an opposite branch's directions are taken from their junction, m.
@@ -63,15 +65,21 @@ def _children(parent: np.ndarray, reached: np.ndarray) -> list[list[int]]:
     return kids
 
 
-def _heading(v: int, parent, centres, n_trunk: int) -> np.ndarray | None:
-    """Unit direction of the last ``TIP_SPAN`` up to leaf ``v``; None for a shorter chain."""
+def _arrival(v: int, parent, centres, min_length: float) -> np.ndarray | None:
+    """Unit direction in which the tree arrives at node ``v`` over its last ``TIP_SPAN`` of path;
+    None when the straight line over it is shorter than ``min_length``."""
     k, acc = v, 0.0
     while parent[k] >= 0 and acc < TIP_SPAN:
         acc += float(np.linalg.norm(centres[k] - centres[parent[k]]))
         k = int(parent[k])
     d = centres[v] - centres[k]
     n = float(np.linalg.norm(d))
-    return d / n if n >= TIP_SPAN / 2 else None
+    return d / n if n >= min_length and n > 0 else None
+
+
+def _heading(v: int, parent, centres) -> np.ndarray | None:
+    """A leaf's heading: its arrival over at least half of ``TIP_SPAN`` (shorter chains have none)."""
+    return _arrival(v, parent, centres, TIP_SPAN / 2)
 
 
 def _piece(v: int, parent, kids, n_trunk: int) -> tuple[list[int], int]:
@@ -92,29 +100,13 @@ def _outward(start: int, junction: int, kids, centres, weight) -> np.ndarray | N
     return d / n if n >= MIN_OPPOSITE_LENGTH else None
 
 
-def _subtree_size(parent: np.ndarray, reached: np.ndarray, kids) -> np.ndarray:
+def _subtree_size(parent: np.ndarray, reached: np.ndarray) -> np.ndarray:
+    """Reached nodes in each node's subtree, itself included."""
     size = reached.astype(np.int64)
-    order = []
-    stack = [int(v) for v in np.flatnonzero(reached & (parent < 0))]
-    while stack:
-        v = stack.pop()
-        order.append(v)
-        stack.extend(kids[v])
-    for v in reversed(order):
+    for v in depth_order(parent, reached)[::-1]:
         if parent[v] >= 0:
             size[parent[v]] += size[v]
     return size
-
-
-def _incoming(j: int, parent, centres) -> np.ndarray | None:
-    """Unit direction in which the tree arrives at node ``j`` over its last ``TIP_SPAN``."""
-    k, acc = j, 0.0
-    while parent[k] >= 0 and acc < TIP_SPAN:
-        acc += float(np.linalg.norm(centres[k] - centres[parent[k]]))
-        k = int(parent[k])
-    d = centres[j] - centres[k]
-    n = float(np.linalg.norm(d))
-    return d / n if n > 1e-9 else None
 
 
 def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tree: cKDTree,
@@ -134,7 +126,7 @@ def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tr
             continue  # scaffolds leave the trunk on opposite sides as a rule
         # The child that carries the parent on is not a branch leaving it: an inward branch leaves
         # its scaffold backward against the scaffold's own continuation.
-        incoming = _incoming(j, parent, centres)
+        incoming = _arrival(j, parent, centres, 1e-9)
         dirs = {w: _outward(w, j, kids, centres, weight) for w in kids[j]}
         carries = max((w for w in kids[j] if dirs[w] is not None), key=lambda w: (float(dirs[w] @ incoming), -w),
                       default=-1) if incoming is not None else -1
@@ -202,7 +194,7 @@ def rejoin_contacts(
     leaves = [v for v in range(n_trunk, len(parent)) if reached[v] and parent[v] >= 0 and not kids[v]]
     if len(leaves) < 2:
         return parent, 0
-    heading = {v: _heading(v, parent, centres, n_trunk) for v in leaves}
+    heading = {v: _heading(v, parent, centres) for v in leaves}
     leaves = [v for v in leaves if heading[v] is not None]
     if len(leaves) < 2:
         return parent, 0
@@ -225,7 +217,7 @@ def rejoin_contacts(
             pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c, (min(a, c), max(a, c)) in link))
     if not pairs:
         return parent, 0
-    weight = _subtree_size(parent, reached, kids)
+    weight = _subtree_size(parent, reached)
     nodes = cKDTree(centres)
     used: set[int] = set()
     n = 0
