@@ -140,6 +140,29 @@ def test_crowded_fires_on_close_same_side_laterals():
     assert "crowded" not in fired0
 
 
+def test_a_pair_rule_is_settled_when_the_branch_that_stays_is_cut_anyway():
+    def close(b, sc):
+        hanger = b.branch(b.along(sc[0], 1.0), elevation=-50, azimuth=40, length=0.8, r0=0.016, r1=0.01)
+        thinner = b.branch(b.along(sc[0], 1.1), elevation=50, azimuth=50, length=0.8, r0=0.014, r1=0.01)
+        return hanger, thinner
+
+    g, (hanger, thinner) = _tree_with(close)
+    alone, _ = _fired(g, "crowded")  # the control: crowded alone takes the thinner, naming the other
+    (c,) = alone.candidates
+    assert thinner[0] in c.removed_nodes
+    (hit,) = c.rules
+    seg_of = {n: s.id for s in g.segments for n in s.nodes}
+    assert hit.other_segment == seg_of[hanger[0]]
+    both = find_candidates(g, PruningParams(rules=("crowded", "hanger")))
+    (c,) = both.candidates  # the hanger goes for a rule of its own: the thinner may stay
+    assert hanger[0] in c.removed_nodes and [h.rule for h in c.rules] == ["hanger"]
+    assert not _candidate_on(both, thinner)
+    # a cut too thick to make settles nothing
+    kept = find_candidates(g, PruningParams(rules=("crowded", "hanger"), max_cut_diameter=0.03))
+    assert [[h.rule for h in c.rules] for c in kept.candidates] == [["crowded"]]
+    assert thinner[0] in kept.candidates[0].removed_nodes
+
+
 def test_cut_is_at_the_collar_in_the_input_frame():
     b, sc = scaffold_tree()
     junction = b.along(sc[0], 1.0)

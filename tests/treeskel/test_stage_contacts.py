@@ -73,6 +73,53 @@ def test_a_crossing_branch_reached_through_its_contact_hangs_from_its_base_again
     assert parent[c[-1]] == c[-2]
 
 
+def _shallow_contact(inward: bool = False):
+    """Trunk 0; branch A along +x to x = 0.5; a branch S from the trunk whose tip touches A's line at
+    (0.9, 0) arriving 34 deg off +x; A's outer part C (x 0.86 .. 0.54) and its part beyond D (x 0.95 ..
+    1.2) hang from S's tip. D is the child best aligned with the way S arrives: it reads as S's own
+    continuation. With ``inward`` S goes on along D's line instead (D is S's continuation, C an inward
+    branch leaving S backward) and C's tip faces a leaf E growing toward it from A."""
+    pts, parent = [np.zeros(3)], [-1]
+
+    def chain(points, first_parent):
+        ids = []
+        for k, p in enumerate(points):
+            pts.append(np.asarray(p, float))
+            parent.append(first_parent if k == 0 else ids[-1])
+            ids.append(len(pts) - 1)
+        return ids
+
+    a = chain(_line([0.05, 0, 0], [0.5, 0, 0], 10), 0)
+    s = chain(np.vstack([_line([0.1, -0.3, 0], [0.4, -0.3, 0], 4), _line([0.47, -0.25, 0], [0.9, 0, 0], 8)]), 0)
+    c = chain(_line([0.86, 0, 0], [0.54, 0, 0], 8), s[-1])
+    d = chain(_line([0.95, 0, 0], [1.2 if not inward else 2.5, 0, 0], 6 if not inward else 32), s[-1])
+    return np.array(parent), np.array(pts), dict(a=a, s=s, c=c, d=d)
+
+
+def test_a_branch_touched_by_a_tip_at_a_shallow_angle_hangs_from_its_base_again():
+    # The part beyond the contact is the child best aligned with the way the touching branch arrives:
+    # left out as that branch's own continuation, nothing would leave backward and C would stay.
+    parent, centres, ids = _shallow_contact()
+    reached = np.ones(len(parent), bool)
+    new, n = rejoin_contacts(parent, reached, 1, centres, **KW)
+    assert n == 1
+    a, c, d = ids["a"], ids["c"], ids["d"]
+    assert new[c[-1]] == a[-1] and new[d[0]] == c[0]
+    assert all(new[v] == parent[v] for v in ids["s"])
+    assert _is_tree(new, reached)
+
+
+def test_an_inward_branch_against_its_scaffold_is_turned_only_when_its_tip_touches_the_facing_one():
+    # C leaves S straight backward against S's continuation D, a limb bigger than C and A together:
+    # counting D finds no part beyond that can be the branch's end, so only touching points would do.
+    parent, centres, ids = _shallow_contact(inward=True)
+    reached = np.ones(len(parent), bool)
+    assert rejoin_contacts(parent, reached, 1, centres, **KW)[1] == 0
+    linked = (np.array([ids["a"][-1]]), np.array([ids["c"][-1]]))
+    new, n = rejoin_contacts(parent, reached, 1, centres, linked, **KW)
+    assert n == 1 and new[ids["c"][-1]] == ids["a"][-1] and new[ids["d"][0]] == parent[ids["d"][0]]
+
+
 def test_without_a_branch_going_on_beyond_there_is_no_telling_which_end_grows_and_nothing_moves():
     parent, centres, _ = _crossing(beyond=False)
     new, n = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)

@@ -80,6 +80,26 @@ def _not_judged(ctx: Context, lat, p: PruningParams) -> str | None:
     return None
 
 
+def _resolve_pairs(ctx: Context, hits: dict[int, list[RuleHit]], cuttable: set[int]) -> dict[int, list[RuleHit]]:
+    """Hits without the pair rules' verdicts that another cut settles.
+
+    A pair rule (crossing, crowded) picks one of two branches to go so that the other can stay. When
+    the one that stays is cut anyway (for a rule of its own, or inside a branch that is, and not too
+    thick to cut: ``cuttable``), the pair is settled by that cut and the first branch has no reason
+    left to go from this rule.
+    """
+    own = {sid for sid, hs in hits.items() if sid in cuttable and any(h.other_segment is None for h in hs)}
+    removed = set()
+    for sid in own:
+        removed.update(int(k) for k in ctx.removed(sid))
+    out: dict[int, list[RuleHit]] = {}
+    for sid, hs in hits.items():
+        left = [h for h in hs if h.other_segment is None or ctx.chain[h.other_segment][0] not in removed]
+        if left:
+            out[sid] = left
+    return out
+
+
 def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | dict | None = None) -> PruningReport:
     """Scored pruning cuts for a tree.
 
@@ -144,6 +164,8 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
             too_thin += 1
             continue
         drafts.append((sid, lat, p_lev, d_lev, diameter))
+    hits = _resolve_pairs(ctx, hits, {d[0] for d in drafts})
+    drafts = [d for d in drafts if d[0] in hits]
     live = {d[0] for d in drafts}
     for sid, lat, p_lev, d_lev, diameter in drafts:
         base = ctx.chain[sid][0]

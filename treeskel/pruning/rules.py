@@ -133,7 +133,7 @@ def crowded(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
                 other = b if weaker is a else a
                 _add(hits, weaker.seg.id, RuleHit(
                     rule="crowded", measured=gap, threshold=p.crowded_min_spacing, comparison="<", unit="m",
-                    detail=f"{gap * 100:.0f} cm from segment {other.seg.id} on the same side ({daz:.0f} deg apart)"))
+                    other_segment=other.seg.id, detail=f"{gap * 100:.0f} cm from segment {other.seg.id} on the same side ({daz:.0f} deg apart)"))
     return hits
 
 
@@ -234,7 +234,7 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
             best[victim] = (float(c), other)
     for victim, (c, other) in sorted(best.items()):
         _add(hits, victim, RuleHit(
-            rule="crossing", measured=c, threshold=p.crossing_gap, comparison="<", unit="m",
+            rule="crossing", measured=c, threshold=p.crossing_gap, comparison="<", unit="m", other_segment=int(other),
             detail=f"{max(c, 0.0) * 100:.1f} cm of clearance to segment {other}"))
     return hits
 

@@ -21,6 +21,10 @@ class RuleHit(BaseModel):
     comparison: Literal[">", ">=", "<", "<="] = Field(description="How measured relates to threshold when the rule fires.")
     unit: str = Field(description="Unit of measured and threshold: deg, m, ratio.")
     detail: str = Field(default="", description="A readable sentence, e.g. which branch it rubs against.")
+    other_segment: int | None = Field(
+        default=None, ge=0,
+        description="For the rules that judge a pair of branches (crossing, crowded): the segment of the other "
+        "branch, which stays. Null for the others.")
 
 
 class PruningCandidate(BaseModel):

@@ -110,12 +110,13 @@ def _subtree_size(parent: np.ndarray, reached: np.ndarray) -> np.ndarray:
 
 
 def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tree: cKDTree,
-              n_trunk: int, max_weight: int, min_cos: float) -> tuple[float, int]:
+              n_trunk: int, max_weight: int, min_cos: float, skip_carrier: bool = True) -> tuple[float, int]:
     """Largest cosine between the piece's outward direction and the reverse of another branch leaving a
     fork within ``OPPOSITE_REACH`` of its junction; and the first node of the best such branch that
     can be the crossing branch's part beyond the contact (-1: none): leaving at a cosine of at least
     ``min_cos``, at most ``max_weight`` nodes (the end of the branch, not a limb bigger than all of it)
-    and not the way the piece hangs from the tree."""
+    and not the way the piece hangs from the tree. With ``skip_carrier`` the child that carries the
+    fork's parent on (the best aligned with the way the tree arrives there) does not count."""
     own = _outward(chain[-1], junction, kids, centres, weight)
     if own is None:
         return 0.0, -1
@@ -126,7 +127,7 @@ def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tr
             continue  # scaffolds leave the trunk on opposite sides as a rule
         # The child that carries the parent on is not a branch leaving it: an inward branch leaves
         # its scaffold backward against the scaffold's own continuation.
-        incoming = _arrival(j, parent, centres, 1e-9)
+        incoming = _arrival(j, parent, centres, 1e-9) if skip_carrier else None
         dirs = {w: _outward(w, j, kids, centres, weight) for w in kids[j]}
         carries = max((w for w in kids[j] if dirs[w] is not None), key=lambda w: (float(dirs[w] @ incoming), -w),
                       default=-1) if incoming is not None else -1
@@ -147,6 +148,36 @@ def _is_ancestor(a: int, v: int, parent) -> bool:
             return True
         v = int(parent[v])
     return False
+
+
+def _which_turns(first, second, touching: bool, used: set[int], parent, kids, centres, weight, nodes,
+                 n_trunk: int, size: int, min_cos: float, skip_carrier: bool):
+    """(kept tip, piece to turn, its tip, part beyond or -1) for a pair of facing pieces, or None.
+
+    Exactly one junction must have a branch leaving straight backward. Read first with the parent's
+    continuation left out (an inward branch leaves its scaffold backward against it), then, where
+    that finds no contact, with it counted: where a branch's tip touches another branch at a shallow
+    angle, the part of the touched branch beyond the contact is the child best aligned with the way
+    the tree arrives there, and only counting it finds the contact.
+    """
+    (piece_a, ja, a), (piece_c, jc, c) = first, second
+    opp_a, beyond_a = _opposite(piece_a, ja, parent, kids, centres, weight, nodes, n_trunk, size, min_cos,
+                                skip_carrier)
+    opp_c, beyond_c = _opposite(piece_c, jc, parent, kids, centres, weight, nodes, n_trunk, size, min_cos,
+                                skip_carrier)
+    if (opp_a >= min_cos) == (opp_c >= min_cos):
+        return None  # both or neither look like a contact: no telling which end the branch grows from
+    if opp_c >= min_cos:
+        keep, turn, tip, turned_j, beyond = a, piece_c, c, jc, beyond_c
+    else:
+        keep, turn, tip, turned_j, beyond = c, piece_a, a, ja, beyond_a
+    if turned_j < n_trunk or _is_ancestor(turn[-1], keep, parent) or beyond in used:
+        return None  # a piece hanging from the trunk is reached from its base
+    if not touching and beyond < 0:
+        # Across a hole, two tips heading at each other may be two branches (say, both making for
+        # the crown's centre): only the part beyond the contact, found, tells it is one.
+        return None
+    return keep, turn, tip, beyond
 
 
 def rejoin_contacts(
@@ -227,22 +258,17 @@ def rejoin_contacts(
         if used & (set(piece_a) | set(piece_c)) or set(piece_a) & set(piece_c):
             continue
         size = len(piece_a) + len(piece_c)
-        opp_a, beyond_a = _opposite(piece_a, ja, parent, kids, centres, weight, nodes, n_trunk, size, min_opposite_cos)
-        opp_c, beyond_c = _opposite(piece_c, jc, parent, kids, centres, weight, nodes, n_trunk, size, min_opposite_cos)
-        if (opp_a >= min_opposite_cos) == (opp_c >= min_opposite_cos):
-            continue  # both or neither look like a contact: no telling which end the branch grows from
-        if opp_c >= min_opposite_cos:
-            keep, turn, tip, turned_j, beyond = a, piece_c, c, jc, beyond_c
-        else:
-            keep, turn, tip, turned_j, beyond = c, piece_a, a, ja, beyond_a
-        if turned_j < n_trunk or _is_ancestor(turn[-1], keep, parent) or beyond in used:
-            continue  # a piece hanging from the trunk is reached from its base
-        if not touching and beyond < 0:
-            # Across a hole, two tips heading at each other may be two branches (say, both making
-            # for the crown's centre): only the part beyond the contact, found, tells it is one.
+        choice = None
+        for skip_carrier in (True, False):
+            choice = _which_turns((piece_a, ja, a), (piece_c, jc, c), touching, used, parent, kids, centres, weight,
+                                  nodes, n_trunk, size, min_opposite_cos, skip_carrier)
+            if choice is not None:
+                break
+        if choice is None:
             continue
+        keep, turn, tip, beyond = choice
         # Reverse the chain: its tip hangs from the kept tip, each node from the one that was its child.
-        kids[turned_j].remove(turn[-1])
+        kids[int(parent[turn[-1]])].remove(turn[-1])
         for up, down in zip(turn[1:], turn[:-1], strict=False):
             kids[down].append(up)
             kids[up].remove(down)
