@@ -17,8 +17,11 @@ was chosen on 2100-2111, ``min_support`` and ``competing_min_reach`` on the fals
 
 Scores
 ------
-- pruning precision / recall: a candidate matches a planted defect when its cut is within 10 cm of
-  the true cut (one-to-one, nearest first);
+- pruning precision / recall: a candidate matches a target (a planted defect or a natural crossing)
+  when its cut is within 10 cm of the true cut (one-to-one, nearest first). Natural laterals that
+  grow into the crown by the default profile's definition on the exact axes are optional targets
+  (as PASCAL VOC's "difficult" objects): a candidate matched to one counts neither as right nor as
+  wrong, and one not found is not a miss;
 - trunk diameter error at 0.5 m and 1.3 m (mm);
 - branch diameter MAE (mm) over skeleton nodes of branches of 2 cm and more (the nearest estimated
   node within 3 cm in the pipeline setting);
@@ -158,24 +161,31 @@ def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool, 
     """Scores of one tree; ``report`` is the pipeline's own pruning report (computed here when None)."""
     report = find_candidates(graph, params) if report is None else report
     truth = [np.array(d["cut_xyz"]) for d in tree.pruning_truth]
+    optional = [bool(d.get("optional", False)) for d in tree.pruning_truth]
     cands = [np.array(c.cut_xyz) for c in report.candidates]
     m = match_cuts(cands, truth)
     sel = [c.selected for c in report.candidates]
     m_sel = match_cuts([c for c, s in zip(cands, sel, strict=True) if s], truth)
-    kinds = [d["kind"] for d in tree.pruning_truth]
+    scored = [j for j in range(len(truth)) if not optional[j]]
+    kinds = [tree.pruning_truth[j]["kind"] for j in scored]
     found = {j for _, j, _ in m}
+    matched = {i for i, _, _ in m}
     out = {
-        "n_truth": len(truth), "n_cand": len(cands), "tp": len(m), "n_sel": int(sum(sel)), "tp_sel": len(m_sel),
-        "kinds": kinds, "found": [k in found for k in range(len(truth))],
-        "fp_rules": [[h.rule for h in c.rules] for i, c in enumerate(report.candidates) if i not in {a for a, _, _ in m}],
-        "cut_dist": [d for _, _, d in m],
+        # a candidate on an optional target (a natural inward branch) is neither right nor wrong
+        "n_truth": len(scored), "n_cand": len(cands) - sum(optional[j] for _, j, _ in m),
+        "tp": sum(not optional[j] for _, j, _ in m),
+        "n_sel": int(sum(sel)) - sum(optional[j] for _, j, _ in m_sel), "tp_sel": sum(not optional[j] for _, j, _ in m_sel),
+        "n_optional_matched": sum(optional[j] for _, j, _ in m),
+        "kinds": kinds, "found": [k in found for k in scored],
+        "fp_rules": [[h.rule for h in c.rules] for i, c in enumerate(report.candidates) if i not in matched],
+        "cut_dist": [d for _, j, d in m if not optional[j]],
     }
     # Is the planted branch in the graph at all (half of its skeleton nodes within 5 cm of a graph node)?
     tl = apply_transform(np.array(tree.skeleton.transform), np.array([n.xyz for n in tree.skeleton.nodes]))
     index = {n.id: k for k, n in enumerate(tree.skeleton.nodes)}
     est = cKDTree(apply_transform(np.array(tree.skeleton.transform), np.array([n.xyz for n in graph.nodes])))
     out["present"] = [bool(np.median(est.query(tl[[index[i] for i in d["node_ids"]]])[0]) < 0.05) if d["node_ids"] else False
-                      for d in tree.pruning_truth]
+                      for d in (tree.pruning_truth[j] for j in scored)]
     tm = graph.trunk
     out["trunk05"] = abs(tm.diameter_05 - tree.trunk_diameter_05) * 1000 if tm and tm.diameter_05 else np.nan
     out["trunk13"] = abs(tm.diameter_13 - tree.trunk_diameter_13) * 1000 if tm and tm.diameter_13 else np.nan
@@ -190,6 +200,7 @@ def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool, 
 def summarise(name: str, rows: list[dict]) -> dict:
     tp = sum(r["tp"] for r in rows)
     nc = sum(r["n_cand"] for r in rows)
+    n_opt = sum(r["n_optional_matched"] for r in rows)
     nt = sum(r["n_truth"] for r in rows)
     tps = sum(r["tp_sel"] for r in rows)
     ns = sum(r["n_sel"] for r in rows)
@@ -224,7 +235,8 @@ def summarise(name: str, rows: list[dict]) -> dict:
     print(f"\n== {name}: {len(rows)} trees ==")
     print(f"pruning: {tp}/{nc} candidates match a planted defect (precision {s['precision']:.3f}), "
           f"{tp}/{nt} defects found (recall {s['recall']:.3f}); this season's selection: precision "
-          f"{s['precision_selected']:.3f}, recall {s['recall_selected']:.3f}")
+          f"{s['precision_selected']:.3f}, recall {s['recall_selected']:.3f}; {n_opt} candidate(s) on optional "
+          f"targets (natural inward branches) not counted")
     print(f"recall by kind: {s['recall_by_kind']}; unmatched candidates by first rule: {fp}")
     print(f"planted branches present in the graph: {s['present']}; recall over those: {s['recall_present']:.3f}")
     print(f"trunk diameter error: 0.5 m mean {s['trunk05_mean']:.2f} mm (max {s['trunk05_max']:.2f}), "

@@ -240,3 +240,45 @@ def test_planted_crossings_pass_close():
         assert p["measures"]["clearance"] is not None
         assert -0.03 < p["measures"]["clearance"] <= p["measures"]["gap"] + 0.004
         assert p["measures"]["crosses_leading"] != p["leading_branch"]
+
+
+def _axis(aid, parent, parent_node, kind, order, pts, r=0.02):
+    from treeskel.synth.architecture import Axis
+
+    pts = np.asarray(pts, float)
+    return Axis(id=aid, parent=parent, parent_node=parent_node, kind=kind, order=order, leading=1, major=True,
+                pts=pts, r_in=np.full(len(pts), r), r_out=np.full(len(pts), r))
+
+
+def test_natural_inward_branches_follow_the_rule_on_exact_axes():
+    from treeskel.synth.architecture import Architecture
+    from treeskel.synth.pruning import natural_inward
+
+    line = lambda a, b, n=6: np.linspace(a, b, n)  # noqa: E731
+    axes = [
+        _axis(0, -1, 0, "trunk", 0, line([0, 0, 0], [0, 0, 2]), 0.12),
+        _axis(1, 0, 5, "scaffold", 1, line([0, 0, 2], [1.5, 0, 3.5])),           # out along +x at 45 deg
+        _axis(2, 1, 3, "lateral", 2, line([0.9, 0, 2.9], [0.2, 0.1, 3.0])),       # back toward the trunk
+        _axis(3, 1, 3, "lateral", 2, line([0.9, 0, 2.9], [1.0, 0.8, 3.0])),       # sideways: not inward
+        _axis(4, 1, 2, "lateral", 2, line([0.6, 0, 2.6], [0.55, 0, 2.64])),       # too short to judge
+        _axis(5, 0, 5, "scaffold", 1, line([0, 0, 2], [0, 0.3, 4.0])),            # an upright leader
+        _axis(6, 5, 3, "lateral", 2, line([0, 0.18, 3.2], [0, -0.6, 3.3])),       # off it: not judged
+    ]
+    arch = Architecture(axes=axes, pipe_exponent=2.5, clear_stem=2.0, trunk_top=2.0, ellipticity=0.0,
+                        ellipse_phase=0.0, bark=np.zeros((0, 4)))
+    found = natural_inward(arch)
+    assert set(found) == {2} and found[2] > 170
+    axes[2].defect = "inward"  # a planted one is listed as planted, not again as natural
+    assert natural_inward(arch) == {}
+
+
+def test_natural_inward_targets_are_optional_and_the_rest_are_not():
+    seen = 0
+    for seed in (2211, 2403):  # two trees with a natural lateral heading into the crown
+        t = make_tree(SynthParams(seed=seed, n_points=10_000, ground=False, fringe_rate=0, outlier_rate=0))
+        for p in t.pruning_truth:
+            assert p["optional"] == (p["kind"] == "inward" and not p["planted"])
+            if p["optional"]:
+                seen += 1
+                assert p["measures"]["radial_angle_deg"] >= 135
+    assert seen >= 2

@@ -1,4 +1,5 @@
-"""Pruning truth: planted defects and natural crossings as removal targets with exact geometry.
+"""Pruning truth: planted defects, natural crossings and natural inward branches as removal targets
+with exact geometry.
 
 See :mod:`treeskel.synth.truth` (``Pruning truth``) for the fields of an entry.
 """
@@ -124,8 +125,55 @@ def crossings(arch, gap: float = 0.02) -> dict[tuple[int, int], float]:
     return out
 
 
+#: A natural branch is an inward target when its first metre heads this far off the outward
+#: direction from the trunk axis (the meadow profile's ``inward_min_radial_angle_deg``), deg.
+INWARD_RADIAL_DEG = 135.0
+#: ... and only where the pruning rule judges one: off a parent no steeper than this, rising no
+#: steeper than the radial angle is defined for, based this far from the axis, at least this long.
+INWARD_MAX_PARENT_ELEV = 75.0
+INWARD_MAX_ELEV = 75.0
+INWARD_MIN_OFFSET = 0.1
+INWARD_MIN_LENGTH = 0.15
+
+
+def _elevation(v: np.ndarray) -> float:
+    return float(np.degrees(np.arctan2(v[2], np.hypot(v[0], v[1]))))
+
+
+def _trunk_xy(arch, z: float) -> np.ndarray:
+    t = arch.axes[0].pts
+    order = np.argsort(t[:, 2])
+    return np.array([np.interp(z, t[order, 2], t[order, k]) for k in (0, 1)])
+
+
+def natural_inward(arch) -> dict[int, float]:
+    """Natural (not planted) major laterals that grow into the crown, by the pruning rule's own
+    definition on the generator's exact axes: axis id -> radial angle, deg. The generator places
+    natural laterals near the crown's centre in any direction, so some of them are inward."""
+    out = {}
+    for ax in arch.axes:
+        if ax.kind == "trunk" or not ax.major or ax.defect or ax.order < 2 or ax.parent < 0 or len(ax.pts) < 3:
+            continue
+        if ax.length < INWARD_MIN_LENGTH:
+            continue
+        par = arch.axes[ax.parent].pts
+        k = ax.parent_node
+        if _elevation(par[min(k + 1, len(par) - 1)] - par[max(k - 1, 0)]) > INWARD_MAX_PARENT_ELEV:
+            continue
+        chord = _at_arclength(ax, 1.0)[0] - ax.pts[0]
+        out_dir = ax.pts[0][:2] - _trunk_xy(arch, float(ax.pts[0][2]))
+        h = chord[:2]
+        if np.linalg.norm(out_dir) < INWARD_MIN_OFFSET or np.linalg.norm(h) < 1e-9 or abs(_elevation(chord)) > INWARD_MAX_ELEV:
+            continue
+        c = float(h @ out_dir / np.linalg.norm(h) / np.linalg.norm(out_dir))
+        radial = float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+        if radial >= INWARD_RADIAL_DEG:
+            out[ax.id] = radial
+    return out
+
+
 def pruning_truth(arch, sk, M: np.ndarray) -> list[dict]:
-    """Planted defects (major ones) and natural crossings of major branches, see module docs."""
+    """Planted defects (major ones), natural crossings and natural inward branches, see module docs."""
     out = []
     cross = crossings(arch)
     planted = set()
@@ -149,8 +197,16 @@ def pruning_truth(arch, sk, M: np.ndarray) -> list[dict]:
         out.append(
             _entry(arch, sk, M, ax, "crossing", False, {"clearance": c, "crosses_leading": arch.axes[b].leading})
         )
+    # A natural inward branch inside another target's cut, or carrying a planted one, is not a cut of its own.
+    targets = {ax.id for ax in arch.axes if ax.id in planted or ax.id in done}
+    inside = {a for t in targets for a in _subtree(arch, t) if a != t}
+    for aid, radial in sorted(natural_inward(arch).items()):
+        if aid in targets or aid in inside or targets & set(_subtree(arch, aid)):
+            continue
+        out.append(_entry(arch, sk, M, arch.axes[aid], "inward", False, {"radial_angle_deg": radial}) | {"optional": True})
     for k, e in enumerate(out):
         e["id"] = k
+        e.setdefault("optional", False)
     return out
 
 

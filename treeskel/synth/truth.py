@@ -22,7 +22,11 @@ Pruning truth (``truth.json`` ``pruning``)
     parent's diameter at the fork and the ratio, the elevation of the branch chord (exit node to tip,
     levelled frame), the angle between its horizontal heading and the direction to the trunk axis,
     the removed wood volume (including the minor shoots on it) and ``measures`` (crossings: the
-    smallest bark-to-bark clearance).
+    smallest bark-to-bark clearance). Natural laterals that grow into the crown by the default pruning
+    profile's own definition on the exact axes (:func:`treeskel.synth.pruning.natural_inward`) are
+    listed too, ``kind: inward``, ``planted: false``, ``optional: true``: a cut there is not wrong,
+    and not finding one is not a miss (they are placed at random near the crown's centre and sit
+    near the rule's thresholds as often as not). Every other entry has ``optional: false``.
 """
 
 from __future__ import annotations
