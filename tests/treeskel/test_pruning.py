@@ -163,6 +163,23 @@ def test_a_pair_rule_is_settled_when_the_branch_that_stays_is_cut_anyway():
     assert thinner[0] in kept.candidates[0].removed_nodes
 
 
+def test_of_two_rivals_at_a_fork_with_no_carrier_the_one_reaching_furthest_is_kept():
+    # The scaffold ends in two arms that both leave its line (over 45 deg): neither carries it on.
+    # The thicker one is the shorter: a competitor can outgrow the lead in diameter, not in reach.
+    def fork(b, sc):
+        end = sc[1][-1]  # (the first scaffold, from the stem top, carries the stem on: order 1 beyond)
+        lead = b.branch(end, elevation=80, azimuth=120, length=1.5, r0=0.016, r1=0.008, leading=2)
+        rival = b.branch(end, elevation=30, azimuth=190, length=1.1, r0=0.018, r1=0.01, leading=2)
+        return lead, rival
+
+    g, (lead, rival) = _tree_with(fork)
+    segs = {n: s for s in g.segments for n in s.nodes}
+    assert not segs[lead[0]].continues_parent and not segs[rival[0]].continues_parent
+    report, _ = _fired(g, "competing")
+    (c,) = report.candidates
+    assert rival[0] in c.removed_nodes and lead[0] not in c.removed_nodes
+
+
 def test_cut_is_at_the_collar_in_the_input_frame():
     b, sc = scaffold_tree()
     junction = b.along(sc[0], 1.0)

@@ -38,18 +38,31 @@ def water_sprout(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hi
     return hits
 
 
-def _rivals(ctx: Context, lat: Lateral, p: PruningParams) -> bool:
-    """Whether a lateral is structural wood (reaches ``competing_min_reach``) and reaches at least
-    ``competing_min_reach_share`` as far as the branch carrying its parent on: a competitor vies for
-    the lead, a short stub beside the axis or a fork of shoots in the outer crown does not."""
-    if ctx.reach(lat.seg.id) < p.competing_min_reach:
-        return False
-    share = p.competing_min_reach_share
+def _lead(ctx: Context, lat: Lateral) -> int | None:
+    """The branch a lateral competes with: the one carrying its parent on from the same fork, or,
+    where no child carries it on (every arm leaves the parent's line), the arm reaching furthest
+    beyond the fork (the limb's main axis runs on to the crown's edge; a fitted diameter there says
+    little, as a rival can be the thicker). Of two rivals one is kept: the lead is no rival itself."""
     parent = lat.seg.parent_segment
     cont = ctx.continuation.get(parent) if parent is not None else None
-    if cont is None or ctx.segments[cont].junction_node != lat.seg.junction_node:
+    if cont is not None and ctx.segments[cont].junction_node == lat.seg.junction_node:
+        return cont
+    arms = [s for s in ctx.children.get(parent, []) if ctx.segments[s].junction_node == lat.seg.junction_node]
+    return max(arms, key=lambda s: (ctx.reach(s), -s)) if len(arms) > 1 else None
+
+
+def _rivals(ctx: Context, lat: Lateral, p: PruningParams) -> bool:
+    """Whether a lateral is structural wood (reaches ``competing_min_reach``) and reaches at least
+    ``competing_min_reach_share`` as far as the branch it competes with (:func:`_lead`): a competitor
+    vies for the lead, a short stub beside the axis or a fork of shoots in the outer crown does not."""
+    if ctx.reach(lat.seg.id) < p.competing_min_reach:
+        return False
+    lead = _lead(ctx, lat)
+    if lead is None:
         return True
-    return ctx.reach(lat.seg.id) >= share * ctx.reach(cont)
+    if lead == lat.seg.id:
+        return False
+    return ctx.reach(lat.seg.id) >= p.competing_min_reach_share * ctx.reach(lead)
 
 
 def competing(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:

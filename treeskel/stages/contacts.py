@@ -56,6 +56,10 @@ OPPOSITE_REACH = 0.12
 FACING_OFFSET = 0.04
 #: An opposite branch must run at least this far to have a direction, m.
 MIN_OPPOSITE_LENGTH = 0.08
+#: A tip and a piece it heads into are one split branch only when the tree joins them this far
+#: apart at least (or four times their gap): a shoot pointing at the next fork of its own branch is
+#: not one, m.
+MIN_APART = 0.5
 
 
 def _children(parent: np.ndarray, reached: np.ndarray) -> list[list[int]]:
@@ -222,14 +226,28 @@ def rejoin_contacts(
     if max_tip_gap <= 0:
         return parent, 0
     kids = _children(parent, reached)
-    leaves = [v for v in range(n_trunk, len(parent)) if reached[v] and parent[v] >= 0 and not kids[v]]
-    if len(leaves) < 2:
-        return parent, 0
-    heading = {v: _heading(v, parent, centres) for v in leaves}
-    leaves = [v for v in leaves if heading[v] is not None]
-    if len(leaves) < 2:
-        return parent, 0
     cos_dev = np.cos(np.radians(max_deviation_deg))
+    used: set[int] = set()  # nodes a rejoin has placed: later ones leave them be
+    n = _rejoin_facing_tips(parent, kids, reached, n_trunk, centres, linked, max_tip_gap, cos_dev, min_opposite_cos,
+                            used)
+    n += _continue_tips(parent, kids, reached, n_trunk, centres, max_tip_gap, cos_dev, used)
+    return parent, n
+
+
+def _leaves(parent, kids, reached, n_trunk: int, centres) -> tuple[list[int], dict[int, np.ndarray]]:
+    """Leaf nodes with a heading, and their headings."""
+    leaves = [v for v in range(n_trunk, len(parent)) if reached[v] and parent[v] >= 0 and not kids[v]]
+    heading = {v: _heading(v, parent, centres) for v in leaves}
+    return [v for v in leaves if heading[v] is not None], heading
+
+
+def _rejoin_facing_tips(parent, kids, reached, n_trunk: int, centres, linked, max_tip_gap: float, cos_dev: float,
+                        min_opposite_cos: float, used: set[int]) -> int:
+    """The pairs of head-on tips (module docstring); edits ``parent``, ``kids`` and ``used``, returns
+    how many."""
+    leaves, heading = _leaves(parent, kids, reached, n_trunk, centres)
+    if len(leaves) < 2:
+        return 0
     tips = cKDTree(centres[leaves])
     is_leaf = np.zeros(len(parent), bool)
     is_leaf[leaves] = True
@@ -247,10 +265,9 @@ def rejoin_contacts(
         if float(-(heading[a] @ heading[c])) >= cos_dev and offset <= FACING_OFFSET:
             pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c, (min(a, c), max(a, c)) in link))
     if not pairs:
-        return parent, 0
+        return 0
     weight = _subtree_size(parent, reached)
     nodes = cKDTree(centres)
-    used: set[int] = set()
     n = 0
     for _, a, c, touching in sorted(pairs):
         piece_a, ja = _piece(a, parent, kids, n_trunk)
@@ -285,4 +302,56 @@ def rejoin_contacts(
         used.update(turn)
         used.update((keep, beyond) if beyond >= 0 else (keep,))
         n += 1
-    return parent, n
+    return n
+
+
+def _continue_tips(parent, kids, reached, n_trunk: int, centres, max_tip_gap: float, cos_dev: float,
+                   used: set[int]) -> int:
+    """A tip heading straight into the first node of a piece that goes on the same way, reached
+    through another branch, is one branch with it: the piece is hung from the tip (module
+    docstring). Edits ``parent`` and ``kids``, returns how many."""
+    leaves, heading = _leaves(parent, kids, reached, n_trunk, centres)
+    starts = [v for v in range(n_trunk, len(parent))
+              if reached[v] and parent[v] >= n_trunk and kids[v] and len(kids[parent[v]]) >= 2]
+    if not leaves or not starts:
+        return 0
+    depth = np.zeros(len(parent))
+    for v in depth_order(parent, reached):
+        if parent[v] >= 0:
+            depth[v] = depth[parent[v]] + float(np.linalg.norm(centres[v] - centres[parent[v]]))
+    weight = _subtree_size(parent, reached)
+    index = cKDTree(centres[starts])
+    found = []
+    for tip in leaves:
+        h = heading[tip]
+        for k in index.query_ball_point(centres[tip], max_tip_gap):
+            start = starts[k]
+            gap = centres[start] - centres[tip]
+            if float(gap @ h) <= 0 or float(np.linalg.norm(np.cross(gap, h))) > FACING_OFFSET:
+                continue  # not ahead of the tip on its line
+            out = _outward(start, start, kids, centres, weight)
+            if out is None or float(out @ h) < cos_dev:
+                continue  # the piece does not go on the way the tip heads
+            found.append((float(np.linalg.norm(gap)), tip, start))
+    n = 0
+    for gap, tip, start in sorted(found):
+        if tip in used or start in used or _is_ancestor(start, tip, parent) or _is_ancestor(tip, start, parent):
+            continue
+        # Along the tree the two are far apart (through the trunk or another limb): a side shoot
+        # pointing at the next node of its own branch is not a split branch.
+        a, ancestors = tip, set()
+        while a >= 0:
+            ancestors.add(a)
+            a = int(parent[a])
+        lca = start
+        while lca >= 0 and lca not in ancestors:
+            lca = int(parent[lca])
+        along = depth[tip] + depth[start] - 2 * depth[lca] if lca >= 0 else np.inf
+        if along < max(MIN_APART, 4 * gap):
+            continue
+        kids[int(parent[start])].remove(start)
+        parent[start] = tip
+        kids[tip].append(start)
+        used.update((tip, start))
+        n += 1
+    return n
