@@ -19,7 +19,17 @@ contact, when it is no bigger than the two pieces together, from the branch's ne
 branch is one again, from its base. A pair where both or neither have one is left as it is. Tips
 whose points do not touch (a hole in the bark between them) count only when that part beyond the
 contact is found: two tips a hole's width apart that both head for the crown's centre are two
-branches.
+branches. Where neither junction has an opposite branch with the parent's continuation left out,
+the pair is read once more with it counted: when a branch's tip touches another at a shallow
+angle, the touched branch's part beyond the contact is the child best aligned with the way the
+touching branch arrives, and only counting it finds the contact.
+
+The outer part need not point back: reached through the contact it can also run on outward, its
+first node just ahead of the tip of the part reached from the base. A leaf tip whose line (within
+4 cm) runs into the first node of a piece hanging from a fork, within ``max_tip_gap``, with the
+piece going on within ``max_deviation_deg`` of the tip's heading, and the two at least 0.5 m (or
+four times their gap) apart along the tree, carries that piece again. On the 72 pruning seed trees
+seven such tip-and-piece pairs were in the final graphs, six of them one true branch.
 
 Examples
 --------
