@@ -288,13 +288,10 @@ class GraphParams(BaseModel):
         "round and hung from the other tip (treeskel.stages.contacts; 0: keep, the paper's behaviour), m. Tips whose "
         "points do not touch (a hole between them) count only when the crossing branch's part beyond the contact is "
         "found. On the pruning seed sets the split tips that touched lay 3 cm apart, those parted by a hole 7-14 cm; "
-        "two tips of different branches heading for the crown's centre lay 13 cm apart. Also the reach from a tip to "
-        "the first node of an outer part that runs on outward, hung from what the branch touches: that part is hung "
-        "from the tip again.",
+        "two tips of different branches heading for the crown's centre lay 13 cm apart.",
     )
     contact_max_deviation_deg: float = Field(
-        45.0, ge=0, le=90, description="Largest angle between one tip's heading and the reverse of the other's (or, "
-        "for an outer part running on outward, the direction it goes on in), deg."
+        45.0, ge=0, le=90, description="Largest angle between one tip's heading and the reverse of the other's, deg."
     )
     contact_opposite_cos: float = Field(
         0.8, ge=0, le=1,

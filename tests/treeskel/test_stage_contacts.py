@@ -120,44 +120,6 @@ def test_an_inward_branch_against_its_scaffold_is_turned_only_when_its_tip_touch
     assert n == 1 and new[ids["c"][-1]] == ids["a"][-1] and new[ids["d"][0]] == parent[ids["d"][0]]
 
 
-def _outer_part_through_a_contact(from_own_branch: bool = False):
-    """Trunk 0; branch A along +x to a tip at x = 0.5; its outer part P (x 0.55 .. 1.2, the same way)
-    hangs from a branch S from the trunk that reaches (0.6, -0.03), doubling back to reach P's first
-    node. With ``from_own_branch`` P hangs from A's own node at x = 0.4 instead."""
-    pts, parent = [np.zeros(3)], [-1]
-
-    def chain(points, first_parent):
-        ids = []
-        for k, p in enumerate(points):
-            pts.append(np.asarray(p, float))
-            parent.append(first_parent if k == 0 else ids[-1])
-            ids.append(len(pts) - 1)
-        return ids
-
-    a = chain(_line([0.05, 0, 0], [0.5, 0, 0], 10), 0)
-    s = chain(np.vstack([_line([0.1, -0.4, 0], [0.6, -0.4, 0], 6), _line([0.6, -0.33, 0], [0.6, -0.03, 0], 6)]), 0)
-    s2 = chain(_line([0.65, -0.03, 0], [0.9, -0.03, 0], 5), s[-1])
-    p = chain(_line([0.55, 0, 0], [1.2, 0, 0], 14), a[-3] if from_own_branch else s[-1])
-    return np.array(parent), np.array(pts), dict(a=a, s=s, s2=s2, p=p)
-
-
-def test_a_tip_heading_into_its_outer_part_hung_elsewhere_carries_it_again():
-    parent, centres, ids = _outer_part_through_a_contact()
-    reached = np.ones(len(parent), bool)
-    new, n = rejoin_contacts(parent, reached, 1, centres, **KW)
-    assert n == 1 and new[ids["p"][0]] == ids["a"][-1]
-    assert all(new[v] == parent[v] for v in ids["s"] + ids["s2"] + ids["p"][1:])
-    assert _is_tree(new, reached)
-    # a piece that goes off sideways is another branch
-    bent = centres.copy()
-    bent[ids["p"][1:]] = centres[ids["p"][0]] + (centres[ids["p"][1:]] - centres[ids["p"][0]]) @ np.array(
-        [[0, 1, 0], [1, 0, 0], [0, 0, 1]], float)
-    assert rejoin_contacts(parent, reached, 1, bent, **KW)[1] == 0
-    # nor does a tip pointing at a node of its own branch close by along the tree
-    parent2, centres2, _ = _outer_part_through_a_contact(from_own_branch=True)
-    assert rejoin_contacts(parent2, np.ones(len(parent2), bool), 1, centres2, **KW)[1] == 0
-
-
 def test_without_a_branch_going_on_beyond_there_is_no_telling_which_end_grows_and_nothing_moves():
     parent, centres, _ = _crossing(beyond=False)
     new, n = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)

@@ -24,13 +24,6 @@ the pair is read once more with it counted: when a branch's tip touches another 
 angle, the touched branch's part beyond the contact is the child best aligned with the way the
 touching branch arrives, and only counting it finds the contact.
 
-The outer part need not point back: reached through the contact it can also run on outward, its
-first node just ahead of the tip of the part reached from the base. A leaf tip whose line (within
-4 cm) runs into the first node of a piece hanging from a fork, within ``max_tip_gap``, with the
-piece going on within ``max_deviation_deg`` of the tip's heading, and the two at least 0.5 m (or
-four times their gap) apart along the tree, carries that piece again. On the 72 pruning seed trees
-seven such tip-and-piece pairs were in the final graphs, six of them one true branch.
-
 Examples
 --------
 A branch 0-1-2-3 from trunk node 0 passes a branch 4-5-9 and was reached through it: its outer
@@ -66,10 +59,6 @@ OPPOSITE_REACH = 0.12
 FACING_OFFSET = 0.04
 #: An opposite branch must run at least this far to have a direction, m.
 MIN_OPPOSITE_LENGTH = 0.08
-#: A tip and a piece it heads into are one split branch only when the tree joins them this far
-#: apart at least (or four times their gap): a shoot pointing at the next fork of its own branch is
-#: not one, m.
-MIN_APART = 0.5
 
 
 def _children(parent: np.ndarray, reached: np.ndarray) -> list[list[int]]:
@@ -240,7 +229,6 @@ def rejoin_contacts(
     used: set[int] = set()  # nodes a rejoin has placed: later ones leave them be
     n = _rejoin_facing_tips(parent, kids, reached, n_trunk, centres, linked, max_tip_gap, cos_dev, min_opposite_cos,
                             used)
-    n += _continue_tips(parent, kids, reached, n_trunk, centres, max_tip_gap, cos_dev, used)
     return parent, n
 
 
@@ -311,57 +299,5 @@ def _rejoin_facing_tips(parent, kids, reached, n_trunk: int, centres, linked, ma
             kids[end].append(beyond)
         used.update(turn)
         used.update((keep, beyond) if beyond >= 0 else (keep,))
-        n += 1
-    return n
-
-
-def _continue_tips(parent, kids, reached, n_trunk: int, centres, max_tip_gap: float, cos_dev: float,
-                   used: set[int]) -> int:
-    """A tip heading straight into the first node of a piece that goes on the same way, reached
-    through another branch, is one branch with it: the piece is hung from the tip (module
-    docstring). Edits ``parent`` and ``kids``, returns how many."""
-    leaves, heading = _leaves(parent, kids, reached, n_trunk, centres)
-    starts = [v for v in range(n_trunk, len(parent))
-              if reached[v] and parent[v] >= n_trunk and kids[v] and len(kids[parent[v]]) >= 2]
-    if not leaves or not starts:
-        return 0
-    depth = np.zeros(len(parent))
-    for v in depth_order(parent, reached):
-        if parent[v] >= 0:
-            depth[v] = depth[parent[v]] + float(np.linalg.norm(centres[v] - centres[parent[v]]))
-    weight = _subtree_size(parent, reached)
-    index = cKDTree(centres[starts])
-    found = []
-    for tip in leaves:
-        h = heading[tip]
-        for k in index.query_ball_point(centres[tip], max_tip_gap):
-            start = starts[k]
-            gap = centres[start] - centres[tip]
-            if float(gap @ h) <= 0 or float(np.linalg.norm(np.cross(gap, h))) > FACING_OFFSET:
-                continue  # not ahead of the tip on its line
-            out = _outward(start, start, kids, centres, weight)
-            if out is None or float(out @ h) < cos_dev:
-                continue  # the piece does not go on the way the tip heads
-            found.append((float(np.linalg.norm(gap)), tip, start))
-    n = 0
-    for gap, tip, start in sorted(found):
-        if tip in used or start in used or _is_ancestor(start, tip, parent) or _is_ancestor(tip, start, parent):
-            continue
-        # Along the tree the two are far apart (through the trunk or another limb): a side shoot
-        # pointing at the next node of its own branch is not a split branch.
-        a, ancestors = tip, set()
-        while a >= 0:
-            ancestors.add(a)
-            a = int(parent[a])
-        lca = start
-        while lca >= 0 and lca not in ancestors:
-            lca = int(parent[lca])
-        along = depth[tip] + depth[start] - 2 * depth[lca] if lca >= 0 else np.inf
-        if along < max(MIN_APART, 4 * gap):
-            continue
-        kids[int(parent[start])].remove(start)
-        parent[start] = tip
-        kids[tip].append(start)
-        used.update((tip, start))
         n += 1
     return n
