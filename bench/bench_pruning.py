@@ -77,6 +77,18 @@ def match_cuts(cands: list[np.ndarray], truth: list[np.ndarray], tol: float = 0.
     return out
 
 
+def match_targets(cands: list[np.ndarray], truth: list[np.ndarray], optional: list[bool],
+                  tol: float = 0.10) -> list[tuple[int, int, float]]:
+    """:func:`match_cuts` against the required targets first, then the candidates left against the
+    optional ones (a candidate near both counts for the required target)."""
+    req = [j for j in range(len(truth)) if not optional[j]]
+    opt = [j for j in range(len(truth)) if optional[j]]
+    m = [(i, req[j], d) for i, j, d in match_cuts(cands, [truth[j] for j in req], tol)]
+    left = [i for i in range(len(cands)) if i not in {a for a, _, _ in m}]
+    m += [(left[i], opt[j], d) for i, j, d in match_cuts([cands[i] for i in left], [truth[j] for j in opt], tol)]
+    return m
+
+
 def strip_radii(graph):
     return graph.model_copy(update={"nodes": [n.model_copy(update={"radius": None}) for n in graph.nodes],
                                     "segments": [], "trunk": None})
@@ -163,9 +175,9 @@ def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool, 
     truth = [np.array(d["cut_xyz"]) for d in tree.pruning_truth]
     optional = [bool(d.get("optional", False)) for d in tree.pruning_truth]
     cands = [np.array(c.cut_xyz) for c in report.candidates]
-    m = match_cuts(cands, truth)
+    m = match_targets(cands, truth, optional)
     sel = [c.selected for c in report.candidates]
-    m_sel = match_cuts([c for c, s in zip(cands, sel, strict=True) if s], truth)
+    m_sel = match_targets([c for c, s in zip(cands, sel, strict=True) if s], truth, optional)
     scored = [j for j in range(len(truth)) if not optional[j]]
     kinds = [tree.pruning_truth[j]["kind"] for j in scored]
     found = {j for _, j, _ in m}

@@ -415,7 +415,7 @@ class PruningParams(BaseModel):
     sprout_min_order: int | None = _pf(1, 20, "Water sprout: order at least this (2: on a scaffold, not on the stem).")
     competing_min_ratio: float | None = _pf(0, 2, "Competing: diameter over this share of the parent's at the junction (Gilman: under half is a well-attached branch).")
     competing_min_order: int | None = _pf(1, 20, "Competing: applied from this order (meadow trees keep thick scaffolds on the stem: 2; central leader: 1).")
-    competing_min_reach_share: float | None = _pf(0, 10, "Competing and co-dominant: the branch reaches at least this share as far as the one carrying its parent on (a rival for the lead, not a stub beside it).")
+    competing_min_reach_share: float | None = _pf(0, 10, "Competing and co-dominant: the branch reaches at least this share as far as the one carrying its parent on, or, at a fork where no arm carries it on, as the arm reaching furthest (a rival for the lead, not a stub beside it).")
     competing_min_reach: float | None = _pf(0, 20, "Competing and co-dominant: only branches reaching at least this far beyond their fork, m (structural wood that could take over the lead: 1 m on a meadow tree, 0.5 m on a spindle; a fork of two short shoots in the outer crown is fruit wood, and at their thin tips the measured diameter ratio is mostly noise).")
     codominant_min_ratio: float | None = _pf(0, 2, "Co-dominant fork: a side child at least this share of the continuing child's diameter (neither dominates).")
     codominant_min_order: int | None = _pf(1, 20, "Co-dominant fork: applied from this order.")

@@ -180,6 +180,41 @@ def test_of_two_rivals_at_a_fork_with_no_carrier_the_one_reaching_furthest_is_ke
     assert rival[0] in c.removed_nodes and lead[0] not in c.removed_nodes
 
 
+def test_a_crossing_settled_with_one_partner_stands_on_the_next():
+    # V rubs scaffold 1 and, closer, a thicker hanger P from scaffold 1: the hanger goes, V still rubs.
+    b, sc = scaffold_tree(n=3)
+    start, touched = b.along(sc[0], 0.9), b.along(sc[1], 1.1)
+    end = b.pos[touched] + np.array([0, 0, b.nodes[touched].radius + 0.012 + 0.025])
+    v = end - b.pos[start]
+    el, az = np.degrees(np.arcsin(v[2] / np.linalg.norm(v))), np.degrees(np.arctan2(v[1], v[0]))
+    vb = b.branch(start, elevation=el, azimuth=az, length=float(np.linalg.norm(v)) + 0.15, r0=0.012, r1=0.01)
+    target = b.pos[start] + 0.6 * v - np.array([0, 0, 0.0175])
+    base = b.along(sc[1], 1.7)
+    w = target - b.pos[base]
+    b.branch(base, elevation=np.degrees(np.arcsin(w[2] / np.linalg.norm(w))), azimuth=np.degrees(np.arctan2(w[1], w[0])),
+             length=float(np.linalg.norm(w)) + 0.1, r0=0.016, r1=0.013)
+    g = b.graph()
+    seg_of = {n: s.id for s in g.segments for n in s.nodes}
+    alone = find_candidates(g, PruningParams(rules=("crossing",), hanger_max_elevation_deg=-10))
+    (hit,) = [h for c in alone.candidates if vb[0] in c.removed_nodes for h in c.rules]
+    hanger_seg = hit.other_segment
+    both = find_candidates(g, PruningParams(rules=("crossing", "hanger"), hanger_max_elevation_deg=-10))
+    on_v = [c for c in both.candidates if c.segment == seg_of[vb[0]]]
+    assert on_v, "V still rubs scaffold 1 once the hanger is cut"
+    (h2,) = on_v[0].rules
+    assert h2.rule == "crossing" and h2.other_segment not in (hanger_seg, None)
+    assert any(c.segment == hanger_seg and [h.rule for h in c.rules][-1] == "hanger" for c in both.candidates)
+
+
+def test_two_scaffolds_from_one_trunk_node_are_both_rivals_on_a_central_leader():
+    b = TreeBuilder()
+    t = b.trunk(height=3.0, radius=0.12)
+    b.branch(t[10], elevation=35, azimuth=0, length=2.0, r0=0.07, r1=0.02)
+    b.branch(t[10], elevation=35, azimuth=180, length=1.9, r0=0.07, r1=0.02)
+    report = find_candidates(b.graph(), PruningParams(profile="central_leader", rules=("competing",), max_cut_diameter=0.5))
+    assert sorted(c.segment for c in report.candidates) == [1, 2]  # the trunk leads; neither scaffold does
+
+
 def test_cut_is_at_the_collar_in_the_input_frame():
     b, sc = scaffold_tree()
     junction = b.along(sc[0], 1.0)

@@ -120,6 +120,35 @@ def test_an_inward_branch_against_its_scaffold_is_turned_only_when_its_tip_touch
     assert n == 1 and new[ids["c"][-1]] == ids["a"][-1] and new[ids["d"][0]] == parent[ids["d"][0]]
 
 
+def test_the_part_beyond_is_the_straightest_backward_branch_or_none():
+    # At S's tip C points back at A; W, A's part beyond straight on, is a limb bigger than A and C;
+    # K, S's own short end 25 deg off A's line, is light. The straightest is too heavy to be the
+    # branch's end, so across a hole nothing moves, whichever reading: K is not taken instead.
+    pts, parent = [np.zeros(3)], [-1]
+
+    def chain(points, first_parent):
+        ids = []
+        for k, p in enumerate(points):
+            pts.append(np.asarray(p, float))
+            parent.append(first_parent if k == 0 else ids[-1])
+            ids.append(len(pts) - 1)
+        return ids
+
+    j, u = np.array([0.9, 0, 0]), np.array([np.cos(np.radians(25)), np.sin(np.radians(25)), 0])
+    a = chain(_line([0.05, 0, 0], [0.5, 0, 0], 10), 0)
+    s = chain(np.vstack([_line([0.1, -0.5, 0], [0.5, -0.5, 0], 5), _line(j - 0.4 * u, j, 9)]), 0)
+    c = chain(_line([0.86, 0, 0], [0.54, 0, 0], 8), s[-1])
+    w = chain(_line([0.95, 0, 0], [2.4, 0, 0], 30), s[-1])
+    k = chain(_line(j + 0.05 * u, j + 0.3 * u, 6), s[-1])
+    parent, pts = np.array(parent), np.array(pts)
+    reached = np.ones(len(parent), bool)
+    new, n = rejoin_contacts(parent, reached, 1, pts, **KW)
+    assert n == 0 and np.array_equal(new, parent)
+    # with the tips touching, C hangs from A again and both W and K stay where they grow
+    new, n = rejoin_contacts(parent, reached, 1, pts, (np.array([a[-1]]), np.array([c[-1]])), **KW)
+    assert n == 1 and new[c[-1]] == a[-1] and new[w[0]] == parent[w[0]] and new[k[0]] == parent[k[0]]
+
+
 def test_without_a_branch_going_on_beyond_there_is_no_telling_which_end_grows_and_nothing_moves():
     parent, centres, _ = _crossing(beyond=False)
     new, n = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)

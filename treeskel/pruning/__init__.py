@@ -12,7 +12,7 @@ from __future__ import annotations
 from treeskel.errors import ParameterError, TreeskelError
 from treeskel.params import PipelineParams, PruningParams
 from treeskel.pruning.context import Context
-from treeskel.pruning.rules import RULES
+from treeskel.pruning.rules import RULES, crossing_hit
 from treeskel.schema import PruningCandidate, PruningReport, RuleHit, TreeGraph
 
 __all__ = ["find_candidates", "priority"]
@@ -94,7 +94,15 @@ def _resolve_pairs(ctx: Context, hits: dict[int, list[RuleHit]], cuttable: set[i
         removed.update(int(k) for k in ctx.removed(sid))
     out: dict[int, list[RuleHit]] = {}
     for sid, hs in hits.items():
-        left = [h for h in hs if h.other_segment is None or ctx.chain[h.other_segment][0] not in removed]
+        left = []
+        for h in hs:
+            if h.other_segment is None or ctx.chain[h.other_segment][0] not in removed:
+                left.append(h)
+                continue
+            # a rule that found several partners stands on the closest one that stays
+            stays = [(m, o) for m, o in ctx.pair_partners.get((h.rule, sid), []) if ctx.chain[o][0] not in removed]
+            if stays and h.rule == "crossing":
+                left.append(crossing_hit(stays[0][0], stays[0][1], h.threshold))
         if left:
             out[sid] = left
     return out
@@ -152,20 +160,18 @@ def find_candidates(graph: TreeGraph, params: PruningParams | PipelineParams | d
     fired = sorted(hits)
     removed_by = {sid: set(ctx.removed(sid)) for sid in fired}
     kept = []
-    too_thick = too_thin = 0
-    drafts = []
+    drafts, too = [], {}
     for sid in fired:
         lat = lats[sid]
         p_lev, d_lev, diameter = ctx.cut(lat, p.collar_offset)
-        if diameter > p.max_cut_diameter:
-            too_thick += 1
-            continue
-        if diameter < p.min_diameter:
-            too_thin += 1
+        if diameter > p.max_cut_diameter or diameter < p.min_diameter:
+            too[sid] = diameter > p.max_cut_diameter
             continue
         drafts.append((sid, lat, p_lev, d_lev, diameter))
     hits = _resolve_pairs(ctx, hits, {d[0] for d in drafts})
     drafts = [d for d in drafts if d[0] in hits]
+    too_thick = sum(thick for sid, thick in too.items() if sid in hits)
+    too_thin = sum(not thick for sid, thick in too.items() if sid in hits)
     live = {d[0] for d in drafts}
     for sid, lat, p_lev, d_lev, diameter in drafts:
         base = ctx.chain[sid][0]

@@ -66,6 +66,8 @@ class Context:
             [n.radius if n.radius is not None else default_radius for n in graph.nodes], dtype=float
         )
         self.segments = {s.id: s for s in graph.segments}
+        #: (pair rule, segment) -> every (measure, other segment) the rule found, best first
+        self.pair_partners: dict[tuple[str, int], list[tuple[float, int]]] = {}
         self.chain = {s.id: [t.index[i] for i in s.nodes] for s in graph.segments}
         self.seg_of = np.full(len(t.ids), -1, dtype=np.int64)
         for sid, ch in self.chain.items():

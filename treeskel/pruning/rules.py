@@ -47,6 +47,8 @@ def _lead(ctx: Context, lat: Lateral) -> int | None:
     cont = ctx.continuation.get(parent) if parent is not None else None
     if cont is not None and ctx.segments[cont].junction_node == lat.seg.junction_node:
         return cont
+    if parent is None or parent == 0 or cont is not None:
+        return None  # the trunk (or the parent) goes on beyond this fork: every arm is a side branch
     arms = [s for s in ctx.children.get(parent, []) if ctx.segments[s].junction_node == lat.seg.junction_node]
     return max(arms, key=lambda s: (ctx.reach(s), -s)) if len(arms) > 1 else None
 
@@ -232,7 +234,7 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
         came = halfway >= clear + p.crossing_min_convergence
         i, j, clear = i[came], j[came], clear[came]
     hits: Hits = {}
-    best: dict[int, tuple[float, int]] = {}
+    best: dict[int, dict[int, float]] = {}  # victim -> other -> smallest clearance
     for ii, jj, c in zip(i, j, clear, strict=True):
         sa, sb = ctx.axis_start(int(ctx.seg_of[child[edge[ii]]])), ctx.axis_start(int(ctx.seg_of[child[edge[jj]]]))
         if sa == sb:
@@ -243,13 +245,19 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
         if not cands:
             continue
         _, victim, other = min(cands, key=lambda x: (round(float(x[0]), 5), -x[1]))
-        if victim not in best or (float(c), other) < best[victim]:
-            best[victim] = (float(c), other)
-    for victim, (c, other) in sorted(best.items()):
-        _add(hits, victim, RuleHit(
-            rule="crossing", measured=c, threshold=p.crossing_gap, comparison="<", unit="m", other_segment=int(other),
-            detail=f"{max(c, 0.0) * 100:.1f} cm of clearance to segment {other}"))
+        partners = best.setdefault(victim, {})
+        partners[int(other)] = min(float(c), partners.get(int(other), np.inf))
+    for victim, partners in sorted(best.items()):
+        # one hit, for the closest partner; the others stay on record for when that one is cut anyway
+        ranked = sorted((c, o) for o, c in partners.items())
+        ctx.pair_partners[("crossing", victim)] = ranked
+        _add(hits, victim, crossing_hit(ranked[0][0], ranked[0][1], p.crossing_gap))
     return hits
+
+
+def crossing_hit(clearance: float, other: int, gap: float) -> RuleHit:
+    return RuleHit(rule="crossing", measured=clearance, threshold=gap, comparison="<", unit="m", other_segment=other,
+                   detail=f"{max(clearance, 0.0) * 100:.1f} cm of clearance to segment {other}")
 
 
 RULES = {

@@ -15,14 +15,15 @@ the crossing branch on the far side); at a fork no branch leaves straight backwa
 continuation aside: an inward branch leaves its scaffold backward against it). The piece with such
 an opposite branch at its junction (cosine of at least ``min_opposite_cos``) while the other piece
 has none is turned round and hung from the other piece's tip, and the branch going on beyond the
-contact, when it is no bigger than the two pieces together, from the branch's new end there: the
-branch is one again, from its base. A pair where both or neither have one is left as it is. Tips
+contact (the one leaving straight backward the most, when it is no bigger than the two pieces
+together) from the branch's new end there: the branch is one again, from its base. A pair where both or neither have one is left as it is. Tips
 whose points do not touch (a hole in the bark between them) count only when that part beyond the
 contact is found: two tips a hole's width apart that both head for the crown's centre are two
-branches. Where neither junction has an opposite branch with the parent's continuation left out,
-the pair is read once more with it counted: when a branch's tip touches another at a shallow
-angle, the touched branch's part beyond the contact is the child best aligned with the way the
-touching branch arrives, and only counting it finds the contact.
+branches. Where that reading, with the parent's continuation left out, rejoins nothing (neither
+or both junctions look like a contact, or across a hole the part beyond is not found), the pair is
+read once more with it counted: when a branch's tip touches another at a shallow angle, the touched
+branch's part beyond the contact is the child best aligned with the way the touching branch
+arrives, and only counting it finds the contact or its part beyond.
 
 Examples
 --------
@@ -115,16 +116,17 @@ def _subtree_size(parent: np.ndarray, reached: np.ndarray) -> np.ndarray:
 def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tree: cKDTree,
               n_trunk: int, max_weight: int, min_cos: float, skip_carrier: bool = True) -> tuple[float, int]:
     """Largest cosine between the piece's outward direction and the reverse of another branch leaving a
-    fork within ``OPPOSITE_REACH`` of its junction; and the first node of the best such branch that
-    can be the crossing branch's part beyond the contact (-1: none): leaving at a cosine of at least
-    ``min_cos``, at most ``max_weight`` nodes (the end of the branch, not a limb bigger than all of it)
-    and not the way the piece hangs from the tree. With ``skip_carrier`` the child that carries the
-    fork's parent on (the best aligned with the way the tree arrives there) does not count."""
+    fork within ``OPPOSITE_REACH`` of its junction; and the crossing branch's part beyond the contact
+    (-1: none): the branch leaving straight backward the most, not counting the way the piece hangs
+    from the tree, when it leaves at a cosine of at least ``min_cos`` and has at most ``max_weight``
+    nodes (the end of the branch; when the straightest is a limb bigger than all of it, a lighter one
+    less straight is not the crossing branch's end either). With ``skip_carrier`` the child that
+    carries the fork's parent on (the best aligned with the way the tree arrives there) does not count."""
     own = _outward(chain[-1], junction, kids, centres, weight)
     if own is None:
         return 0.0, -1
     mine = set(chain)
-    best, best_light, best_w = 0.0, 0.0, -1
+    best, best_on, best_w = 0.0, 0.0, -1
     for j in sorted(tree.query_ball_point(centres[junction], OPPOSITE_REACH)):
         if len(kids[j]) < 2 or j < n_trunk:
             continue  # scaffolds leave the trunk on opposite sides as a rule
@@ -139,10 +141,10 @@ def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tr
                 continue
             cos = float(-(dirs[w] @ own))
             best = max(best, cos)
-            # what can hang from the branch's end: light, and not the way the piece hangs from the tree
-            if cos > best_light and weight[w] <= max_weight and not _is_ancestor(w, junction, parent):
-                best_light, best_w = cos, w
-    return best, best_w if best_light >= min_cos else -1
+            if cos > best_on and not _is_ancestor(w, junction, parent):
+                best_on, best_w = cos, w
+    light = best_w >= 0 and weight[best_w] <= max_weight
+    return best, best_w if light and best_on >= min_cos else -1
 
 
 def _is_ancestor(a: int, v: int, parent) -> bool:
@@ -158,10 +160,8 @@ def _which_turns(first, second, touching: bool, used: set[int], parent, kids, ce
     """(kept tip, piece to turn, its tip, part beyond or -1) for a pair of facing pieces, or None.
 
     Exactly one junction must have a branch leaving straight backward. Read first with the parent's
-    continuation left out (an inward branch leaves its scaffold backward against it), then, where
-    that finds no contact, with it counted: where a branch's tip touches another branch at a shallow
-    angle, the part of the touched branch beyond the contact is the child best aligned with the way
-    the tree arrives there, and only counting it finds the contact.
+    continuation left out (an inward branch leaves its scaffold backward against it); the caller
+    reads again with it counted where that gives None (module docstring).
     """
     (piece_a, ja, a), (piece_c, jc, c) = first, second
     opp_a, beyond_a = _opposite(piece_a, ja, parent, kids, centres, weight, nodes, n_trunk, size, min_cos,

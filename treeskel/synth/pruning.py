@@ -129,7 +129,8 @@ def crossings(arch, gap: float = 0.02) -> dict[tuple[int, int], float]:
 #: direction from the trunk axis (the meadow profile's ``inward_min_radial_angle_deg``), deg.
 INWARD_RADIAL_DEG = 135.0
 #: ... and only where the pruning rule judges one: off a parent no steeper than this, rising no
-#: steeper than the radial angle is defined for, based this far from the axis, at least this long.
+#: steeper than the radial angle is defined for, based this far from the axis, at least this long
+#: (the rules judge no side branch reaching under ``min_branch_length``, 15 cm).
 INWARD_MAX_PARENT_ELEV = 75.0
 INWARD_MAX_ELEV = 75.0
 INWARD_MIN_OFFSET = 0.1
