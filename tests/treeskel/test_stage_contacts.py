@@ -13,26 +13,37 @@ def _line(a, b, n):
     return np.linspace(a, b, n)
 
 
+class _Scene:
+    """A node tree grown chain by chain from trunk node 0 at the origin."""
+
+    def __init__(self):
+        self.pts, self.parent = [np.zeros(3)], [-1]
+
+    def chain(self, points, first_parent: int) -> list[int]:
+        """Nodes at ``points``, the first hanging from ``first_parent``, each next from the one before."""
+        ids = []
+        for k, p in enumerate(points):
+            self.pts.append(np.asarray(p, float))
+            self.parent.append(first_parent if k == 0 else ids[-1])
+            ids.append(len(self.pts) - 1)
+        return ids
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.parent), np.array(self.pts)
+
+
 def _crossing(gap: float = 0.04, beyond: bool = True):
     """Trunk 0 at the origin; branch A from it along +x to x = 0.5; a branch S from the trunk out along
     y = -0.4, then along +y through (0.9, 0) to (0.9, 0.4); the outer part C of A, from x = 0.5 + gap
     to 0.86, hangs from S at (0.9, 0) pointing back at A; D, A's part beyond S, hangs there too, along +x."""
-    pts, parent = [np.zeros(3)], [-1]
-
-    def chain(points, first_parent):
-        ids = []
-        for k, p in enumerate(points):
-            pts.append(np.asarray(p, float))
-            parent.append(first_parent if k == 0 else ids[-1])
-            ids.append(len(pts) - 1)
-        return ids
-
+    scene = _Scene()
+    chain = scene.chain
     a = chain(_line([0.05, 0, 0], [0.5, 0, 0], 10), 0)
     s = chain(np.vstack([_line([0.1, -0.4, 0], [0.9, -0.4, 0], 9), _line([0.9, -0.35, 0], [0.9, 0, 0], 8)]), 0)
     s2 = chain(_line([0.9, 0.05, 0], [0.9, 0.4, 0], 8), s[-1])
     c = chain(_line([0.86, 0, 0], [0.5 + gap, 0, 0], 8), s[-1])
     d = chain(_line([0.95, 0, 0], [1.2, 0, 0], 6), s[-1]) if beyond else []
-    return np.array(parent), np.array(pts), dict(a=a, s=s, s2=s2, c=c, d=d)
+    return *scene.arrays(), dict(a=a, s=s, s2=s2, c=c, d=d)
 
 
 def _heavy_beyond(parent, centres, ids):
@@ -79,21 +90,13 @@ def _shallow_contact(inward: bool = False):
     1.2) hang from S's tip. D is the child best aligned with the way S arrives: it reads as S's own
     continuation. With ``inward`` S goes on along D's line instead (D is S's continuation, C an inward
     branch leaving S backward) and C's tip faces a leaf E growing toward it from A."""
-    pts, parent = [np.zeros(3)], [-1]
-
-    def chain(points, first_parent):
-        ids = []
-        for k, p in enumerate(points):
-            pts.append(np.asarray(p, float))
-            parent.append(first_parent if k == 0 else ids[-1])
-            ids.append(len(pts) - 1)
-        return ids
-
+    scene = _Scene()
+    chain = scene.chain
     a = chain(_line([0.05, 0, 0], [0.5, 0, 0], 10), 0)
     s = chain(np.vstack([_line([0.1, -0.3, 0], [0.4, -0.3, 0], 4), _line([0.47, -0.25, 0], [0.9, 0, 0], 8)]), 0)
     c = chain(_line([0.86, 0, 0], [0.54, 0, 0], 8), s[-1])
     d = chain(_line([0.95, 0, 0], [1.2 if not inward else 2.5, 0, 0], 6 if not inward else 32), s[-1])
-    return np.array(parent), np.array(pts), dict(a=a, s=s, c=c, d=d)
+    return *scene.arrays(), dict(a=a, s=s, c=c, d=d)
 
 
 def test_a_branch_touched_by_a_tip_at_a_shallow_angle_hangs_from_its_base_again():
@@ -124,23 +127,15 @@ def test_the_part_beyond_is_the_straightest_backward_branch_or_none():
     # At S's tip C points back at A; W, A's part beyond straight on, is a limb bigger than A and C;
     # K, S's own short end 25 deg off A's line, is light. The straightest is too heavy to be the
     # branch's end, so across a hole nothing moves, whichever reading: K is not taken instead.
-    pts, parent = [np.zeros(3)], [-1]
-
-    def chain(points, first_parent):
-        ids = []
-        for k, p in enumerate(points):
-            pts.append(np.asarray(p, float))
-            parent.append(first_parent if k == 0 else ids[-1])
-            ids.append(len(pts) - 1)
-        return ids
-
+    scene = _Scene()
+    chain = scene.chain
     j, u = np.array([0.9, 0, 0]), np.array([np.cos(np.radians(25)), np.sin(np.radians(25)), 0])
     a = chain(_line([0.05, 0, 0], [0.5, 0, 0], 10), 0)
     s = chain(np.vstack([_line([0.1, -0.5, 0], [0.5, -0.5, 0], 5), _line(j - 0.4 * u, j, 9)]), 0)
     c = chain(_line([0.86, 0, 0], [0.54, 0, 0], 8), s[-1])
     w = chain(_line([0.95, 0, 0], [2.4, 0, 0], 30), s[-1])
     k = chain(_line(j + 0.05 * u, j + 0.3 * u, 6), s[-1])
-    parent, pts = np.array(parent), np.array(pts)
+    parent, pts = scene.arrays()
     reached = np.ones(len(parent), bool)
     new, n = rejoin_contacts(parent, reached, 1, pts, **KW)
     assert n == 0 and np.array_equal(new, parent)
