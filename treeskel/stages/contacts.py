@@ -16,10 +16,10 @@ continuation aside: an inward branch leaves its scaffold backward against it). T
 an opposite branch at its junction (cosine of at least ``min_opposite_cos``) while the other piece
 has none is turned round and hung from the other piece's tip, and the branch going on beyond the
 contact (the one leaving straight backward the most, when it is no bigger than the two pieces
-together) from the branch's new end there: the branch is one again, from its base. A pair where both or neither have one is left as it is. Tips
-whose points do not touch (a hole in the bark between them) count only when that part beyond the
-contact is found: two tips a hole's width apart that both head for the crown's centre are two
-branches. Where that reading, with the parent's continuation left out, rejoins nothing (neither
+together) from the branch's new end there: the branch is one again, from its base. A pair where
+both or neither have one is left as it is. Tips whose points do not touch (a hole in the bark
+between them) count only when that part beyond the contact is found: two tips a hole's width apart
+that both head for the crown's centre are two branches. Where that reading, with the parent's continuation left out, rejoins nothing (neither
 or both junctions look like a contact, or across a hole the part beyond is not found), the pair is
 read once more with it counted: when a branch's tip touches another at a shallow angle, the touched
 branch's part beyond the contact is the child best aligned with the way the touching branch
@@ -226,26 +226,11 @@ def rejoin_contacts(
         return parent, 0
     kids = _children(parent, reached)
     cos_dev = np.cos(np.radians(max_deviation_deg))
-    used: set[int] = set()  # nodes a rejoin has placed: later ones leave them be
-    n = _rejoin_facing_tips(parent, kids, reached, n_trunk, centres, linked, max_tip_gap, cos_dev, min_opposite_cos,
-                            used)
-    return parent, n
-
-
-def _leaves(parent, kids, reached, n_trunk: int, centres) -> tuple[list[int], dict[int, np.ndarray]]:
-    """Leaf nodes with a heading, and their headings."""
     leaves = [v for v in range(n_trunk, len(parent)) if reached[v] and parent[v] >= 0 and not kids[v]]
     heading = {v: _heading(v, parent, centres) for v in leaves}
-    return [v for v in leaves if heading[v] is not None], heading
-
-
-def _rejoin_facing_tips(parent, kids, reached, n_trunk: int, centres, linked, max_tip_gap: float, cos_dev: float,
-                        min_opposite_cos: float, used: set[int]) -> int:
-    """The pairs of head-on tips (module docstring); edits ``parent``, ``kids`` and ``used``, returns
-    how many."""
-    leaves, heading = _leaves(parent, kids, reached, n_trunk, centres)
+    leaves = [v for v in leaves if heading[v] is not None]
     if len(leaves) < 2:
-        return 0
+        return parent, 0
     tips = cKDTree(centres[leaves])
     is_leaf = np.zeros(len(parent), bool)
     is_leaf[leaves] = True
@@ -263,9 +248,10 @@ def _rejoin_facing_tips(parent, kids, reached, n_trunk: int, centres, linked, ma
         if float(-(heading[a] @ heading[c])) >= cos_dev and offset <= FACING_OFFSET:
             pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c, (min(a, c), max(a, c)) in link))
     if not pairs:
-        return 0
+        return parent, 0
     weight = _subtree_size(parent, reached)
     nodes = cKDTree(centres)
+    used: set[int] = set()  # nodes a rejoin has placed: later pairs leave them be
     n = 0
     for _, a, c, touching in sorted(pairs):
         piece_a, ja = _piece(a, parent, kids, n_trunk)
@@ -300,4 +286,4 @@ def _rejoin_facing_tips(parent, kids, reached, n_trunk: int, centres, linked, ma
         used.update(turn)
         used.update((keep, beyond) if beyond >= 0 else (keep,))
         n += 1
-    return n
+    return parent, n
