@@ -12,7 +12,7 @@ from __future__ import annotations
 from treeskel.errors import ParameterError, TreeskelError
 from treeskel.params import PipelineParams, PruningParams
 from treeskel.pruning.context import Context
-from treeskel.pruning.rules import RULES, crossing_hit
+from treeskel.pruning.rules import RULES
 from treeskel.schema import PruningCandidate, PruningReport, RuleHit, TreeGraph
 
 __all__ = ["find_candidates", "priority"]
@@ -100,9 +100,9 @@ def _resolve_pairs(ctx: Context, hits: dict[int, list[RuleHit]], cuttable: set[i
                 left.append(h)
                 continue
             # a rule that found several partners stands on the closest one that stays
-            stays = [(m, o) for m, o in ctx.pair_partners.get((h.rule, sid), []) if ctx.chain[o][0] not in removed]
-            if stays and h.rule == "crossing":
-                left.append(crossing_hit(stays[0][0], stays[0][1], h.threshold))
+            stays = [o for o in ctx.pair_partners.get((h.rule, sid), []) if ctx.chain[o.other_segment][0] not in removed]
+            if stays:
+                left.append(stays[0])
         if left:
             out[sid] = left
     return out

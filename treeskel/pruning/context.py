@@ -17,7 +17,7 @@ from treeskel.geometry.segments import angle_between, elevation_azimuth, parent_
 from treeskel.geometry.support import support as chain_support
 from treeskel.geometry.support import typical_support
 from treeskel.geometry.topology import Topology
-from treeskel.schema import Segment, TreeGraph
+from treeskel.schema import RuleHit, Segment, TreeGraph
 
 #: Length of a branch axis over which a lateral's direction is judged, m: long enough to see past
 #: the bend at the collar, short enough that a branch drooping under its own weight far out still
@@ -66,8 +66,8 @@ class Context:
             [n.radius if n.radius is not None else default_radius for n in graph.nodes], dtype=float
         )
         self.segments = {s.id: s for s in graph.segments}
-        #: (pair rule, segment) -> every (measure, other segment) the rule found, best first
-        self.pair_partners: dict[tuple[str, int], list[tuple[float, int]]] = {}
+        #: (pair rule, segment) -> the rule's hit against every other segment it found, closest first
+        self.pair_partners: dict[tuple[str, int], list[RuleHit]] = {}
         self.chain = {s.id: [t.index[i] for i in s.nodes] for s in graph.segments}
         self.seg_of = np.full(len(t.ids), -1, dtype=np.int64)
         for sid, ch in self.chain.items():

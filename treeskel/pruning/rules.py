@@ -249,15 +249,12 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
         partners[int(other)] = min(float(c), partners.get(int(other), np.inf))
     for victim, partners in sorted(best.items()):
         # one hit, for the closest partner; the others stay on record for when that one is cut anyway
-        ranked = sorted((c, o) for o, c in partners.items())
+        ranked = [RuleHit(rule="crossing", measured=c, threshold=p.crossing_gap, comparison="<", unit="m",
+                          other_segment=o, detail=f"{max(c, 0.0) * 100:.1f} cm of clearance to segment {o}")
+                  for c, o in sorted((c, o) for o, c in partners.items())]
         ctx.pair_partners[("crossing", victim)] = ranked
-        _add(hits, victim, crossing_hit(ranked[0][0], ranked[0][1], p.crossing_gap))
+        _add(hits, victim, ranked[0])
     return hits
-
-
-def crossing_hit(clearance: float, other: int, gap: float) -> RuleHit:
-    return RuleHit(rule="crossing", measured=clearance, threshold=gap, comparison="<", unit="m", other_segment=other,
-                   detail=f"{max(clearance, 0.0) * 100:.1f} cm of clearance to segment {other}")
 
 
 RULES = {
