@@ -182,12 +182,11 @@ def evaluate(graph, tree, truth_desc, params: PruningParams, with_angles: bool, 
     kinds = [tree.pruning_truth[j]["kind"] for j in scored]
     found = {j for _, j, _ in m}
     matched = {i for i, _, _ in m}
+    n_opt, n_opt_sel = sum(optional[j] for _, j, _ in m), sum(optional[j] for _, j, _ in m_sel)
     out = {
         # a candidate on an optional target (a natural inward branch) is neither right nor wrong
-        "n_truth": len(scored), "n_cand": len(cands) - sum(optional[j] for _, j, _ in m),
-        "tp": sum(not optional[j] for _, j, _ in m),
-        "n_sel": int(sum(sel)) - sum(optional[j] for _, j, _ in m_sel), "tp_sel": sum(not optional[j] for _, j, _ in m_sel),
-        "n_optional_matched": sum(optional[j] for _, j, _ in m),
+        "n_truth": len(scored), "n_cand": len(cands) - n_opt, "tp": len(m) - n_opt,
+        "n_sel": int(sum(sel)) - n_opt_sel, "tp_sel": len(m_sel) - n_opt_sel, "n_optional_matched": n_opt,
         "kinds": kinds, "found": [k in found for k in scored],
         "fp_rules": [[h.rule for h in c.rules] for i, c in enumerate(report.candidates) if i not in matched],
         "cut_dist": [d for _, j, d in m if not optional[j]],
