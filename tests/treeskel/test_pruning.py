@@ -104,6 +104,49 @@ def test_crossing_fires_on_touching_branches_only():
     assert "crossing" not in fired0
 
 
+def test_a_stub_is_no_crossing_partner():
+    # a lateral from scaffold 0 whose end passes 5 mm above the tip of a stub on scaffold 1 (15 cm
+    # long, 5 cm thick: under min_slenderness diameters, the parent's own wood split off at a fork
+    # in the graph), clear of scaffold 1's own bark
+    def add(b, sc):
+        stub = b.branch(b.along(sc[1], 1.1), elevation=85, azimuth=120, length=0.15, r0=0.025, r1=0.025, leading=2)
+        start, r_lat = b.along(sc[0], 0.9), 0.012
+        end = b.pos[stub[-1]] + np.array([0, 0, 0.025 + r_lat + 0.005])
+        v = end - b.pos[start]
+        el = float(np.degrees(np.arcsin(v[2] / np.linalg.norm(v))))
+        az = float(np.degrees(np.arctan2(v[1], v[0])))
+        return b.branch(start, elevation=el, azimuth=az, length=float(np.linalg.norm(v)) + 0.15, r0=r_lat, r1=0.01)
+
+    g, added = _tree_with(add)
+    report, fired = _fired(g, "crossing")
+    assert "crossing" not in fired
+    report, fired = _fired(g, "crossing", min_slenderness=0)
+    assert "crossing" in fired and len(_candidate_on(report, added)) == 1
+
+
+def test_laterals_running_straight_through_a_fork_are_not_judged():
+    # a branch passing through a contact with a scaffold, reached there: two pieces leave one spot of
+    # the scaffold in a straight line, one hanging down-outward, the other heading up and in
+    def add(b, sc):
+        j = b.along(sc[0], 1.5)
+        b.branch(j, elevation=40, azimuth=200, length=0.6, r0=0.013, r1=0.01)
+        return b.branch(j, elevation=-40, azimuth=20, length=0.7, r0=0.013, r1=0.01)
+
+    g, added = _tree_with(add)
+    report = find_candidates(g, PruningParams(rules=("hanger", "inward")))
+    assert not _candidate_on(report, added)
+    assert any("straight on through" in w for w in report.warnings)
+    # the same hanger beside a lateral leaving the spot at a fork's usual angles is judged
+    def add_fork(b, sc):
+        j = b.along(sc[0], 1.5)
+        b.branch(j, elevation=40, azimuth=110, length=0.6, r0=0.013, r1=0.01)
+        return b.branch(j, elevation=-40, azimuth=20, length=0.7, r0=0.013, r1=0.01)
+
+    g, added = _tree_with(add_fork)
+    report = find_candidates(g, PruningParams(rules=("hanger",)))
+    assert [h.rule for c in _candidate_on(report, added) for h in c.rules] == ["hanger"]
+
+
 def test_the_arms_of_a_narrow_fork_are_not_crossing():
     # two thick laterals from one node, 12 deg apart: their bark stays within 3 cm for half a metre,
     # far enough along the tree to pass the path test, but they never came together

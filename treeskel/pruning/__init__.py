@@ -22,6 +22,9 @@ DOWNWARD_PARENT_DEG = -15.0
 #: Laterals more than this times their parent's diameter are not judged (pipe model: a child is at
 #: most about as thick as its parent; fitted radii at forks allow some slack).
 MAX_PLAUSIBLE_RATIO = 1.3
+#: Laterals with another leaving the same spot of their parent at least this close to straight
+#: opposite (cosine; about 40 deg off a straight line) are not judged: see :func:`_not_judged`.
+THROUGH_MIN_COS = 0.75
 
 #: How far past its threshold a measure must be to double a rule's contribution, per unit.
 EXCESS_SCALE = {"deg": 30.0, "ratio": 0.5, "m": 0.05}
@@ -67,13 +70,20 @@ def _not_judged(ctx: Context, lat, p: PruningParams) -> str | None:
         # the branch from above (a path through a contact or a hole); what hangs off it is not
         # judged. A real downward parent is a hanger, whose own cut removes everything on it.
         return "whose parent runs downward into the fork"
-    if lat.axis_length < p.min_slenderness * lat.base_diameter:
+    if ctx.stubby(lat, p.min_slenderness):
         # direction, crotch angle and diameter ratio of a piece a few diameters long come from
         # the fork's own geometry, not from a branch
         return "shorter than min_slenderness diameters"
     if lat.ratio > MAX_PLAUSIBLE_RATIO:
         # against the pipe model: the graph runs the wrong way here
         return f"over {MAX_PLAUSIBLE_RATIO} times their parent's diameter"
+    if ctx.straightest_opposite(lat.seg.id)[0] >= THROUGH_MIN_COS:
+        # Two side branches leaving one spot of a branch in a straight line are one branch passing
+        # through a contact with it, reached there along the branch it touches (the contact stage
+        # hangs such a branch back from its base where it finds its other piece). Its junction and
+        # its direction there are the contact's, not a fork's. At a real fork the two side branches
+        # diverge by the sum of their junction angles, far from straight on.
+        return "running straight on through their parent's fork (a branch crossing it, reached at the contact)"
     if ctx.support(lat) < p.min_support:
         # clusters strung across a gap, not a scanned branch
         return "carrying fewer points than min_support"

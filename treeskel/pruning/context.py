@@ -32,6 +32,11 @@ BASE_OFFSET = 0.05
 #: narrow fork a small error in the line moves the meeting point by that error over sin(angle) along
 #: the parent (3-4 times at 15-20 deg); the level-set graph already places its forks where the arms meet.
 VIRTUAL_CUT_MIN_ANGLE = 45.0
+#: Side branches leaving their parent within this of each other leave one spot of it, m (the graph's
+#: forks where a branch touches another spread over a few cm of the touched one).
+THROUGH_REACH = 0.12
+#: Length over which a side branch's direction from its junction is taken when two are compared, m.
+THROUGH_SPAN = 0.3
 
 
 @dataclass
@@ -68,6 +73,7 @@ class Context:
         self.segments = {s.id: s for s in graph.segments}
         #: (pair rule, segment) -> the rule's hit against every other segment it found, closest first
         self.pair_partners: dict[tuple[str, int], list[RuleHit]] = {}
+        self._leaving: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
         self.chain = {s.id: [t.index[i] for i in s.nodes] for s in graph.segments}
         self.seg_of = np.full(len(t.ids), -1, dtype=np.int64)
         for sid, ch in self.chain.items():
@@ -97,6 +103,33 @@ class Context:
             (chain for sid, chain in self.chain.items() if sid != 0), self.n_points, self.edge_length, self.radius)
 
     # -- axes ------------------------------------------------------------------------------
+    def straightest_opposite(self, sid: int) -> tuple[float, int | None]:
+        """The side branch leaving within ``THROUGH_REACH`` of lateral ``sid``'s junction (off the
+        trunk) closest to straight opposite it, as the cosine between one's direction and the
+        reverse of the other's over ``THROUGH_SPAN``, and its id (0.0 and None: there is none)."""
+        if self._leaving is None:
+            self._leaving = {}
+            t = self.topo
+            for s in sorted(self.segments.values(), key=lambda s: s.id):
+                if s.id == 0 or s.continues_parent or s.junction_node is None or not s.nodes:
+                    continue
+                j = t.index[s.junction_node]
+                if t.is_trunk[j]:
+                    continue  # scaffolds leave the trunk on opposite sides as a rule
+                nodes = [k for a in self.axis_segments(s.id) for k in self.chain[a]]
+                d = t.path_point(j, nodes, THROUGH_SPAN) - t.pos[j]
+                n = float(np.linalg.norm(d))
+                if n > 0:
+                    self._leaving[s.id] = (t.pos[j], d / n)
+        if sid not in self._leaving:
+            return 0.0, None
+        at, own = self._leaving[sid]
+        best, other = 0.0, None
+        for o, (pos, d) in self._leaving.items():
+            if o != sid and float(np.linalg.norm(pos - at)) <= THROUGH_REACH and float(-(d @ own)) > best:
+                best, other = float(-(d @ own)), o
+        return best, other
+
     def axis_segments(self, sid: int) -> list[int]:
         out = [sid]
         while out[-1] in self.continuation:
@@ -136,6 +169,11 @@ class Context:
         lat.base_diameter = float(2 * base_r)
         lat.ratio = float(base_r / parent_r) if parent_r > 0 else 0.0
         return lat
+
+    def stubby(self, lat: Lateral, min_slenderness: float) -> bool:
+        """Whether a lateral's axis is shorter than ``min_slenderness`` times its base diameter: a
+        knob, a stub or its parent's own wood split off at a fork in the graph, not a branch."""
+        return lat.axis_length < min_slenderness * lat.base_diameter
 
     def support(self, lat: Lateral) -> float:
         """How many points carry the first ``AXIS_SPAN`` of a lateral's axis, as a share of the tree's

@@ -190,6 +190,13 @@ def _up_to_depth(t, nodes: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return out
 
 
+def _stub(ctx: Context, sid: int, p: PruningParams, seen: dict[int, bool]) -> bool:
+    if sid not in seen:
+        lat = ctx.lateral(sid) if sid != 0 else None
+        seen[sid] = lat is not None and ctx.stubby(lat, p.min_slenderness)
+    return seen[sid]
+
+
 def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: float = 0.02) -> Hits:
     """Pairs of branch pieces closer than their radii plus a gap, near in space but far along the tree."""
     t = ctx.topo
@@ -235,9 +242,12 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
         i, j, clear = i[came], j[came], clear[came]
     hits: Hits = {}
     best: dict[int, dict[int, float]] = {}  # victim -> other -> smallest clearance
+    stubs: dict[int, bool] = {}
     for ii, jj, c in zip(i, j, clear, strict=True):
         sa, sb = ctx.axis_start(int(ctx.seg_of[child[edge[ii]]])), ctx.axis_start(int(ctx.seg_of[child[edge[jj]]]))
-        if sa == sb:
+        if sa == sb or _stub(ctx, sa, p, stubs) or _stub(ctx, sb, p, stubs):
+            # a stub is its parent's own wood split off at a fork in the graph (a strand of a thick
+            # limb beside another): no branch to rub, and no evidence of a branch rubbing
             continue
         # The thinner branch at the contact goes; never the trunk or what continues it.
         cands = [(rad[ii], sa, sb), (rad[jj], sb, sa)]
