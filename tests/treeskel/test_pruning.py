@@ -407,6 +407,26 @@ def test_implausible_forks_are_not_judged():
     assert any("not judged" in w and "runs downward" in w for w in report.warnings)
 
 
+def test_a_lateral_going_straight_on_where_the_carrier_turns_away_is_not_judged():
+    # at the end of scaffold 0 the graph goes on into a long limb turning away by 70 deg (it carries
+    # the axis on by its reach) and into a half-metre piece straight along the scaffold's line
+    def tree(limb_azimuth):
+        b, sc = scaffold_tree()
+        end = sc[0][-1]
+        b.branch(end, elevation=30, azimuth=limb_azimuth, length=2.0, r0=0.02, r1=0.012, leading=1)
+        straight = b.branch(end, elevation=30, azimuth=0, length=0.5, r0=0.019, r1=0.015, leading=1)
+        return b.graph(), straight
+
+    g, straight = tree(80)
+    report = find_candidates(g, PruningParams(rules=("narrow_crotch",)))
+    assert not _candidate_on(report, straight)
+    assert any("going straight on" in w for w in report.warnings)
+    # with the carrier leaving at 25 deg the straight piece is a lateral of a narrow fork
+    g, straight = tree(25)
+    report = find_candidates(g, PruningParams(rules=("narrow_crotch",)))
+    assert [h.rule for c in _candidate_on(report, straight) for h in c.rules] == ["narrow_crotch"]
+
+
 def test_stubby_laterals_are_not_judged():
     # a "hanger" 15 cm long and 7 cm thick off a scaffold: a knob or the parent's wood split off at a
     # fork, not a branch whose direction can be judged

@@ -25,6 +25,9 @@ MAX_PLAUSIBLE_RATIO = 1.3
 #: Laterals with another leaving the same spot of their parent at least this close to straight
 #: opposite (cosine; about 40 deg off a straight line) are not judged: see :func:`_not_judged`.
 THROUGH_MIN_COS = 0.75
+#: Laterals leaving their parent's line by at most this while the child carrying it on leaves it by
+#: this much more are not judged, deg: see :func:`_not_judged`.
+STRAIGHT_ON_DEG = 15.0
 
 #: How far past its threshold a measure must be to double a rule's contribution, per unit.
 EXCESS_SCALE = {"deg": 30.0, "ratio": 0.5, "m": 0.05}
@@ -84,6 +87,14 @@ def _not_judged(ctx: Context, lat, p: PruningParams) -> str | None:
         # its direction there are the contact's, not a fork's. At a real fork the two side branches
         # diverge by the sum of their junction angles, far from straight on.
         return "running straight on through their parent's fork (a branch crossing it, reached at the contact)"
+    carrier = ctx.continuation.get(lat.seg.parent_segment)
+    if (carrier is not None and ctx.segments[carrier].junction_node == lat.seg.junction_node
+            and lat.junction_angle <= STRAIGHT_ON_DEG < ctx.lateral(carrier).junction_angle - STRAIGHT_ON_DEG):
+        # The parent goes straight on into this lateral while the child taken to carry it on turns
+        # away: the carrier was chosen for its reach or wood, a limb the graph reached through a
+        # contact with the parent's end (often thicker than the parent). The lateral is the parent's
+        # own line, and its crotch angle and diameter ratio are the parent's with itself.
+        return "going straight on where the child carrying their parent on turns away"
     if ctx.support(lat) < p.min_support:
         # clusters strung across a gap, not a scanned branch
         return "carrying fewer points than min_support"
