@@ -113,6 +113,12 @@ class Stack:
         import json
         return [json.loads(a) for a in self.redis.lrange(self.settings.key("job", job_id) + ":attempts", 0, -1)]
 
+    def ended_attempts(self, job_id: str, timeout: float = 15) -> list[dict]:
+        """The attempts once the last one has its outcome: the worker records it just after the job's
+        final state, so a job can read as finished a moment before its attempt log does."""
+        return wait_for(lambda: (a := self.attempts(job_id)) and a[-1].get("outcome") and a, timeout,
+                        f"the last attempt of job {job_id} to record its outcome", interval=0.1)
+
     def stored_clouds(self) -> list[Path]:
         return sorted((self.root / "storage" / "clouds").glob("*/*")) if (self.root / "storage" / "clouds").exists() else []
 

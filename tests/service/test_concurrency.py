@@ -40,4 +40,4 @@ def test_twenty_concurrent_uploads_and_jobs_none_lost_or_duplicated(stack, worke
     assert states == ["succeeded"] * N
     assert listed["total"] == N and {j["id"] for j in listed["items"]} == jobs
     for job_id in jobs:  # each ran exactly once
-        assert [a.get("outcome") for a in stack.attempts(job_id)] == ["succeeded"]
+        assert [a.get("outcome") for a in stack.ended_attempts(job_id)] == ["succeeded"]

@@ -61,7 +61,7 @@ def test_pool_process_killed_mid_job_the_job_still_finishes_once(stack, client):
         os.kill(attempt["pid"], signal.SIGKILL)
         job = _finished(client, job_id)
         assert job["state"] == "succeeded" and job["deliveries"] == 2
-        outcomes = [a.get("outcome") for a in stack.attempts(job_id)]
+        outcomes = [a.get("outcome") for a in stack.ended_attempts(job_id)]
         assert outcomes == [None, "succeeded"]
     finally:
         worker.stop()
@@ -79,7 +79,7 @@ def test_whole_worker_killed_mid_job_finishes_once_after_a_restart(stack, client
         # visibility timeout would bring the old message back); it finishes once.
         job = _finished(client, job_id, timeout=stack.settings.visibility_timeout)
         assert job["state"] == "succeeded" and job["deliveries"] == 2
-        assert [a.get("outcome") for a in stack.attempts(job_id)] == [None, "succeeded"]
+        assert [a.get("outcome") for a in stack.ended_attempts(job_id)] == [None, "succeeded"]
     finally:
         replacement.stop()
 
