@@ -73,7 +73,7 @@ class Context:
         self.segments = {s.id: s for s in graph.segments}
         #: (pair rule, segment) -> the rule's hit against every other segment it found, closest first
         self.pair_partners: dict[tuple[str, int], list[RuleHit]] = {}
-        self._leaving: dict[int, tuple[np.ndarray, np.ndarray]] | None = None
+        self._leaving: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # ids, junctions, directions
         self.chain = {s.id: [t.index[i] for i in s.nodes] for s in graph.segments}
         self.seg_of = np.full(len(t.ids), -1, dtype=np.int64)
         for sid, ch in self.chain.items():
@@ -108,8 +108,8 @@ class Context:
         trunk) closest to straight opposite it, as the cosine between one's direction and the
         reverse of the other's over ``THROUGH_SPAN``, and its id (0.0 and None: there is none)."""
         if self._leaving is None:
-            self._leaving = {}
             t = self.topo
+            ids, at, way = [], [], []
             for s in sorted(self.segments.values(), key=lambda s: s.id):
                 if s.id == 0 or s.continues_parent or s.junction_node is None or not s.nodes:
                     continue
@@ -120,15 +120,17 @@ class Context:
                 d = t.path_point(j, nodes, THROUGH_SPAN) - t.pos[j]
                 n = float(np.linalg.norm(d))
                 if n > 0:
-                    self._leaving[s.id] = (t.pos[j], d / n)
-        if sid not in self._leaving:
+                    ids.append(s.id), at.append(t.pos[j]), way.append(d / n)
+            self._leaving = (np.array(ids, dtype=np.int64), np.reshape(at, (-1, 3)), np.reshape(way, (-1, 3)))
+        ids, at, way = self._leaving
+        row = np.flatnonzero(ids == sid)
+        if len(row) == 0:
             return 0.0, None
-        at, own = self._leaving[sid]
-        best, other = 0.0, None
-        for o, (pos, d) in self._leaving.items():
-            if o != sid and float(np.linalg.norm(pos - at)) <= THROUGH_REACH and float(-(d @ own)) > best:
-                best, other = float(-(d @ own)), o
-        return best, other
+        k = int(row[0])
+        cos = -(way @ way[k])
+        cos[(np.linalg.norm(at - at[k], axis=1) > THROUGH_REACH) | (ids == sid)] = 0.0
+        best = int(np.argmax(cos)) if len(cos) else k
+        return (float(cos[best]), int(ids[best])) if cos[best] > 0 else (0.0, None)
 
     def axis_segments(self, sid: int) -> list[int]:
         out = [sid]
