@@ -145,6 +145,15 @@ def test_laterals_running_straight_through_a_fork_are_not_judged():
     g, added = _tree_with(add_fork)
     report = find_candidates(g, PruningParams(rules=("hanger",)))
     assert [h.rule for c in _candidate_on(report, added) for h in c.rules] == ["hanger"]
+    # ... and so is the hanger with a 6 cm knob opposite it: too short to have a direction
+    def add_knob(b, sc):
+        j = b.along(sc[0], 1.5)
+        b.branch(j, elevation=40, azimuth=200, length=0.06, r0=0.01, r1=0.008)
+        return b.branch(j, elevation=-40, azimuth=20, length=0.7, r0=0.013, r1=0.01)
+
+    g, added = _tree_with(add_knob)
+    report = find_candidates(g, PruningParams(rules=("hanger",)))
+    assert [h.rule for c in _candidate_on(report, added) for h in c.rules] == ["hanger"]
 
 
 def test_the_arms_of_a_narrow_fork_are_not_crossing():
@@ -425,6 +434,16 @@ def test_a_lateral_going_straight_on_where_the_carrier_turns_away_is_not_judged(
     g, straight = tree(25)
     report = find_candidates(g, PruningParams(rules=("narrow_crotch",)))
     assert [h.rule for c in _candidate_on(report, straight) for h in c.rules] == ["narrow_crotch"]
+    # on the trunk the carrier is the stem's own line: a leader straight up the stem beside a limb
+    # carrying the trunk on at 38 deg is judged
+    b = TreeBuilder()
+    t = b.trunk(height=1.6, radius=0.12)
+    b.branch(t[-1], elevation=52, azimuth=0, length=3.0, r0=0.07, r1=0.04)
+    lead = b.branch(t[-1], elevation=88, azimuth=180, length=1.0, r0=0.064, r1=0.03)
+    for k in range(3):
+        b.branch(t[-3 - 2 * k], elevation=30, azimuth=120 * k + 60, length=2.0, r0=0.05, r1=0.02)
+    report = find_candidates(b.graph(), PruningParams(rules=("narrow_crotch",), max_cut_diameter=0.3))
+    assert [h.rule for c in _candidate_on(report, lead) for h in c.rules] == ["narrow_crotch"]
 
 
 def test_stubby_laterals_are_not_judged():

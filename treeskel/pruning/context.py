@@ -37,6 +37,8 @@ VIRTUAL_CUT_MIN_ANGLE = 45.0
 THROUGH_REACH = 0.12
 #: Length over which a side branch's direction from its junction is taken when two are compared, m.
 THROUGH_SPAN = 0.3
+#: A side branch must run at least this far from its junction to have a direction to compare, m.
+THROUGH_MIN_LENGTH = 0.08
 
 
 @dataclass
@@ -106,7 +108,10 @@ class Context:
     def straightest_opposite(self, sid: int) -> tuple[float, int | None]:
         """The side branch leaving within ``THROUGH_REACH`` of lateral ``sid``'s junction (off the
         trunk) closest to straight opposite it, as the cosine between one's direction and the
-        reverse of the other's over ``THROUGH_SPAN``, and its id (0.0 and None: there is none)."""
+        reverse of the other's over ``THROUGH_SPAN``, and its id; (0.0, None) when no side branch
+        there points back at all. Branches running less than ``THROUGH_MIN_LENGTH`` (knobs) do not
+        count. The other branch may hang from another segment: where a branch touches another, the
+        graph's forks spread over a few cm of the touched one."""
         if self._leaving is None:
             t = self.topo
             ids, at, way = [], [], []
@@ -119,7 +124,7 @@ class Context:
                 nodes = [k for a in self.axis_segments(s.id) for k in self.chain[a]]
                 d = t.path_point(j, nodes, THROUGH_SPAN) - t.pos[j]
                 n = float(np.linalg.norm(d))
-                if n > 0:
+                if n >= THROUGH_MIN_LENGTH:
                     ids.append(s.id), at.append(t.pos[j]), way.append(d / n)
             self._leaving = (np.array(ids, dtype=np.int64), np.reshape(at, (-1, 3)), np.reshape(way, (-1, 3)))
         ids, at, way = self._leaving
@@ -129,7 +134,7 @@ class Context:
         k = int(row[0])
         cos = -(way @ way[k])
         cos[(np.linalg.norm(at - at[k], axis=1) > THROUGH_REACH) | (ids == sid)] = 0.0
-        best = int(np.argmax(cos)) if len(cos) else k
+        best = int(np.argmax(cos))
         return (float(cos[best]), int(ids[best])) if cos[best] > 0 else (0.0, None)
 
     def axis_segments(self, sid: int) -> list[int]:
