@@ -430,8 +430,9 @@ def test_a_lateral_going_straight_on_where_the_carrier_turns_away_is_not_judged(
     report = find_candidates(g, PruningParams(rules=("narrow_crotch",)))
     assert not _candidate_on(report, straight)
     assert any("going straight on" in w for w in report.warnings)
-    # with the carrier leaving at 25 deg the straight piece is a lateral of a narrow fork
-    g, straight = tree(25)
+    # with the carrier leaving at 35 deg (within the continuation angle) the straight piece is a
+    # lateral of a narrow fork
+    g, straight = tree(40)
     report = find_candidates(g, PruningParams(rules=("narrow_crotch",)))
     assert [h.rule for c in _candidate_on(report, straight) for h in c.rules] == ["narrow_crotch"]
     # on the trunk the carrier is the stem's own line: a leader straight up the stem beside a limb

@@ -25,9 +25,11 @@ MAX_PLAUSIBLE_RATIO = 1.3
 #: Laterals with another leaving the same spot of their parent at least this close to straight
 #: opposite (cosine; about 40 deg off a straight line) are not judged: see :func:`_not_judged`.
 THROUGH_MIN_COS = 0.75
-#: Laterals leaving their parent's line by at most this while the child carrying it on leaves it by
-#: this much more are not judged, deg: see :func:`_not_judged`.
+#: Laterals leaving their parent's line by at most this, deg, while the child carrying it on leaves it
+#: by more than ``CARRIER_TURN_DEG`` (the geometry's default continuation angle: a child turning
+#: further carries the parent on only as its one long child) are not judged: see :func:`_not_judged`.
 STRAIGHT_ON_DEG = 15.0
+CARRIER_TURN_DEG = 45.0
 
 #: How far past its threshold a measure must be to double a rule's contribution, per unit.
 EXCESS_SCALE = {"deg": 30.0, "ratio": 0.5, "m": 0.05}
@@ -90,7 +92,7 @@ def _not_judged(ctx: Context, lat, p: PruningParams) -> str | None:
     carrier = ctx.continuation.get(lat.seg.parent_segment)
     if (carrier is not None and lat.seg.parent_segment != 0 and not ctx.topo.is_trunk[lat.junction]
             and ctx.segments[carrier].junction_node == lat.seg.junction_node
-            and lat.junction_angle <= STRAIGHT_ON_DEG < ctx.lateral(carrier).junction_angle - STRAIGHT_ON_DEG):
+            and lat.junction_angle <= STRAIGHT_ON_DEG and ctx.lateral(carrier).junction_angle > CARRIER_TURN_DEG):
         # The parent goes straight on into this lateral while the child taken to carry it on turns
         # away: the carrier was chosen for its reach or wood, a limb the graph reached through a
         # contact with the parent's end (often thicker than the parent). The lateral is the parent's
