@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from treeskel.synth.architecture import _elevation
+
 COLLAR_OFFSET = 0.03
 
 
@@ -135,10 +137,6 @@ INWARD_MAX_PARENT_ELEV = 75.0
 INWARD_MAX_ELEV = 75.0
 INWARD_MIN_OFFSET = 0.1
 INWARD_MIN_LENGTH = 0.15
-
-
-def _elevation(v: np.ndarray) -> float:
-    return float(np.degrees(np.arctan2(v[2], np.hypot(v[0], v[1]))))
 
 
 def _trunk_xy(arch, z: float) -> np.ndarray:
