@@ -89,9 +89,8 @@ def _not_judged(ctx: Context, lat, p: PruningParams) -> str | None:
         # its direction there are the contact's, not a fork's. At a real fork the two side branches
         # diverge by the sum of their junction angles, far from straight on.
         return "running straight on through their parent's fork (a branch crossing it, reached at the contact)"
-    carrier = ctx.continuation.get(lat.seg.parent_segment)
+    carrier = ctx.carrier(lat)
     if (carrier is not None and lat.seg.parent_segment != 0 and not ctx.topo.is_trunk[lat.junction]
-            and ctx.segments[carrier].junction_node == lat.seg.junction_node
             and lat.junction_angle <= STRAIGHT_ON_DEG and ctx.lateral(carrier).junction_angle > CARRIER_TURN_DEG):
         # The parent goes straight on into this lateral while the child taken to carry it on turns
         # away: the carrier was chosen for its reach or wood, a limb the graph reached through a

@@ -121,8 +121,7 @@ class Context:
                 j = t.index[s.junction_node]
                 if t.is_trunk[j]:
                     continue  # scaffolds leave the trunk on opposite sides as a rule
-                nodes = [k for a in self.axis_segments(s.id) for k in self.chain[a]]
-                d = t.path_point(j, nodes, THROUGH_SPAN) - t.pos[j]
+                d = t.path_point(j, self.axis_nodes(s.id), THROUGH_SPAN) - t.pos[j]
                 n = float(np.linalg.norm(d))
                 if n >= THROUGH_MIN_LENGTH:
                     ids.append(s.id), at.append(t.pos[j]), way.append(d / n)
@@ -143,6 +142,16 @@ class Context:
             out.append(self.continuation[out[-1]])
         return out
 
+    def axis_nodes(self, sid: int) -> list[int]:
+        """Topology indices along segment ``sid``'s axis: its own chain and those continuing it."""
+        return [k for a in self.axis_segments(sid) for k in self.chain[a]]
+
+    def carrier(self, lat: Lateral) -> int | None:
+        """The segment carrying a lateral's parent on from the lateral's own fork (None: the parent
+        ends there with no carrier, or goes on from another fork)."""
+        cont = self.continuation.get(lat.seg.parent_segment) if lat.seg.parent_segment is not None else None
+        return cont if cont is not None and self.segments[cont].junction_node == lat.seg.junction_node else None
+
     def axis_start(self, sid: int) -> int:
         """The lateral whose axis contains segment ``sid`` (0 for the trunk and what continues it)."""
         while sid != 0 and self.segments[sid].continues_parent and self.segments[sid].parent_segment is not None:
@@ -155,7 +164,7 @@ class Context:
             return None
         t = self.topo
         j = t.index[s.junction_node]
-        nodes = [k for a in self.axis_segments(sid) for k in self.chain[a]]
+        nodes = self.axis_nodes(sid)
         pts = np.vstack([t.pos[j][None], t.pos[nodes]])
         axis_length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
         chord = t.path_point(j, nodes, AXIS_SPAN) - t.pos[j]

@@ -43,11 +43,11 @@ def _lead(ctx: Context, lat: Lateral) -> int | None:
     where no child carries it on (every arm leaves the parent's line), the arm reaching furthest
     beyond the fork (the limb's main axis runs on to the crown's edge; a fitted diameter there says
     little, as a rival can be the thicker). Of two rivals one is kept: the lead is no rival itself."""
+    carrier = ctx.carrier(lat)
+    if carrier is not None:
+        return carrier
     parent = lat.seg.parent_segment
-    cont = ctx.continuation.get(parent) if parent is not None else None
-    if cont is not None and ctx.segments[cont].junction_node == lat.seg.junction_node:
-        return cont
-    if parent is None or parent == 0 or cont is not None:
+    if parent is None or parent == 0 or parent in ctx.continuation:
         return None  # the trunk (or the parent) goes on beyond this fork: every arm is a side branch
     arms = [s for s in ctx.children.get(parent, []) if ctx.segments[s].junction_node == lat.seg.junction_node]
     return max(arms, key=lambda s: (ctx.reach(s), -s)) if len(arms) > 1 else None
@@ -81,11 +81,8 @@ def competing(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
 def codominant(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
     hits: Hits = {}
     for sid, lat in lats.items():
-        parent = lat.seg.parent_segment
-        cont = ctx.continuation.get(parent) if parent is not None else None
+        cont = ctx.carrier(lat)
         if cont is None or lat.seg.order < p.codominant_min_order:
-            continue
-        if ctx.segments[cont].junction_node != lat.seg.junction_node:
             continue
         other = ctx.radius[ctx.chain[cont][0]]
         share = float(ctx.radius[lat.chain[0]] / other) if other > 0 else 0.0
