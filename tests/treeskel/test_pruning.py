@@ -124,36 +124,29 @@ def test_a_stub_is_no_crossing_partner():
     assert "crossing" in fired and len(_candidate_on(report, added)) == 1
 
 
+def _hanger_beside(azimuth: float, length: float, r0: float = 0.013, r1: float = 0.01):
+    """``_tree_with`` growth: a hanger 1.5 m out on scaffold 0 and, from the same node, a branch
+    rising at 40 deg toward ``azimuth``; returns the hanger's nodes."""
+    def add(b, sc):
+        j = b.along(sc[0], 1.5)
+        b.branch(j, elevation=40, azimuth=azimuth, length=length, r0=r0, r1=r1)
+        return b.branch(j, elevation=-40, azimuth=20, length=0.7, r0=0.013, r1=0.01)
+    return add
+
+
 def test_laterals_running_straight_through_a_fork_are_not_judged():
     # a branch passing through a contact with a scaffold, reached there: two pieces leave one spot of
     # the scaffold in a straight line, one hanging down-outward, the other heading up and in
-    def add(b, sc):
-        j = b.along(sc[0], 1.5)
-        b.branch(j, elevation=40, azimuth=200, length=0.6, r0=0.013, r1=0.01)
-        return b.branch(j, elevation=-40, azimuth=20, length=0.7, r0=0.013, r1=0.01)
-
-    g, added = _tree_with(add)
+    g, added = _tree_with(_hanger_beside(azimuth=200, length=0.6))
     report = find_candidates(g, PruningParams(rules=("hanger", "inward")))
     assert not _candidate_on(report, added)
     assert any("straight on through" in w for w in report.warnings)
-    # the same hanger beside a lateral leaving the spot at a fork's usual angles is judged
-    def add_fork(b, sc):
-        j = b.along(sc[0], 1.5)
-        b.branch(j, elevation=40, azimuth=110, length=0.6, r0=0.013, r1=0.01)
-        return b.branch(j, elevation=-40, azimuth=20, length=0.7, r0=0.013, r1=0.01)
-
-    g, added = _tree_with(add_fork)
-    report = find_candidates(g, PruningParams(rules=("hanger",)))
-    assert [h.rule for c in _candidate_on(report, added) for h in c.rules] == ["hanger"]
-    # ... and so is the hanger with a 6 cm knob opposite it: too short to have a direction
-    def add_knob(b, sc):
-        j = b.along(sc[0], 1.5)
-        b.branch(j, elevation=40, azimuth=200, length=0.06, r0=0.01, r1=0.008)
-        return b.branch(j, elevation=-40, azimuth=20, length=0.7, r0=0.013, r1=0.01)
-
-    g, added = _tree_with(add_knob)
-    report = find_candidates(g, PruningParams(rules=("hanger",)))
-    assert [h.rule for c in _candidate_on(report, added) for h in c.rules] == ["hanger"]
+    # the same hanger beside a lateral leaving the spot at a fork's usual angles is judged, and so
+    # is the hanger with a 6 cm knob opposite it: too short to have a direction
+    for beside in (_hanger_beside(azimuth=110, length=0.6), _hanger_beside(azimuth=200, length=0.06, r0=0.01, r1=0.008)):
+        g, added = _tree_with(beside)
+        report = find_candidates(g, PruningParams(rules=("hanger",)))
+        assert [h.rule for c in _candidate_on(report, added) for h in c.rules] == ["hanger"]
 
 
 def test_the_arms_of_a_narrow_fork_are_not_crossing():
