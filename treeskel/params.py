@@ -281,6 +281,14 @@ class GraphParams(BaseModel):
     )
     tip_share_radius: float = Field(0.015, gt=0, le=0.2, description="Minor points this close to a node's points count as wood around it, m.")
     max_tip_cut: float = Field(0.5, ge=0, le=5, description="A leaf chain is cut back at most this far, m.")
+    min_side_confidence: float = Field(
+        0.7, ge=0, le=1,
+        description="Side branches (subtrees off a fork, other than the child carrying most points) whose points' mean "
+        "major probability from the branch forest is under this are cut and their points become minor wood: twigs and "
+        "fringe the forest called major only just (treeskel.stages.unsure_branches; 0: keep, the paper's behaviour). "
+        "Held-out synthetic trees, full pipeline: side branches off the true skeleton have a median confidence of 0.67, "
+        "those on major wood 0.94. Not used with preprocessing that gives no probabilities (perfect labels).",
+    )
     contact_tip_gap: float = Field(
         0.15, ge=0, le=1,
         description="Two branch tips this close (between their nodes), heading at each other, are one branch reached "
@@ -507,5 +515,5 @@ PAPER_BEHAVIOUR = {
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0,
-              "min_tip_share": 0, "contact_tip_gap": 0},
+              "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0},
 }

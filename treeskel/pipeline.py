@@ -35,6 +35,7 @@ from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
 from treeskel.stages.thin_tips import major_share, thin_tips
 from treeskel.stages.trunk import Cylinder, find_trunk
+from treeskel.stages.unsure_branches import node_confidence, unsure_branches
 
 Progress = Callable[[str, float], None]
 
@@ -264,6 +265,14 @@ def skeletonise(
         thin = thin_tips(tree.parent, tree.reached, n_trunk, share, centres,
                          min_share=graph_params.min_tip_share, max_length=graph_params.max_tip_cut)
         tree = dataclasses.replace(tree, reached=tree.reached & ~thin, parent=np.where(thin, -1, tree.parent))
+    unsure = np.zeros(len(centres), bool)
+    probability = getattr(pre, "major_probability", None)
+    if graph_params.min_side_confidence > 0 and probability is not None:
+        confidence, node_points = node_confidence(node_of_sub[in_graph], np.asarray(probability)[in_graph], len(centres))
+        unsure = unsure_branches(tree.parent, tree.reached, n_trunk, confidence, node_points,
+                                 min_confidence=graph_params.min_side_confidence)
+        tree = dataclasses.replace(tree, reached=tree.reached & ~unsure, parent=np.where(unsure, -1, tree.parent))
+        thin |= unsure
     clock.stage("graph", _STAGES[2][1])
 
     # Stage 10: leading branches and labels.
@@ -318,7 +327,8 @@ def skeletonise(
         n_hole_bridges=int(tree.bridges),
         n_halo_points=int(halo.sum()),
         n_nodes_left_out=int((~tree.reached).sum()),
-        n_tip_nodes_cut=int(thin.sum()),
+        n_tip_nodes_cut=int((thin & ~unsure).sum()),
+        n_unsure_nodes_cut=int(unsure.sum()),
         n_contacts_rejoined=int(n_rejoined),
         n_segments=len(graph.segments),
         n_pruning_candidates=len(pruning.candidates),
@@ -373,7 +383,7 @@ def _root_only(cloud, pre, sub_labels, params, models, clock, started, warnings,
     clock.stage("minimal_result", 1.0)
     report = _report(cloud, pre, labels, params, models, clock, started, warnings, dict(
         n_subsample=int(len(xyz)), n_nodes=1, n_trunk_nodes=0, n_leading_branches=0, n_hole_bridges=0,
-        n_nodes_left_out=0, n_tip_nodes_cut=0, n_contacts_rejoined=0, n_segments=0, n_pruning_candidates=0,
+        n_nodes_left_out=0, n_tip_nodes_cut=0, n_unsure_nodes_cut=0, n_contacts_rejoined=0, n_segments=0, n_pruning_candidates=0,
     ))
     return Result(graph=graph, labels=labels, report=report, pruning=pruning)
 

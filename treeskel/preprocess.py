@@ -51,6 +51,8 @@ class Preprocessed:
         Levelled coordinates of the subsample.
     labels : ndarray of shape (m,), int32
         ``GROUND``, ``NOISE``, ``MINOR`` or ``UNASSIGNED`` (major wood, trunk included).
+    major_probability : ndarray of shape (m,) or None
+        The branch forest's probability of major wood for the points it classified (1 elsewhere).
     cylinder : TrunkCylinder or None
         The trunk cylinder in the levelled frame.
     warnings : list of str
@@ -66,6 +68,7 @@ class Preprocessed:
     labels: np.ndarray
     cylinder: TrunkCylinder | None
     warnings: list[str] = field(default_factory=list)
+    major_probability: np.ndarray | None = None
     timings: list[tuple[str, float]] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
 
@@ -198,8 +201,10 @@ def run(
     X = features.compute(xyz[tree], bp.radii, bp.feature_grids, cylinder, normalise_counts=bp.normalise_counts)
     finished("features")
 
-    major = branch_classifier.classify(models.branches.estimator, X, xyz[tree], bp.predict_voxel)
+    major, probability = branch_classifier.classify_with_probability(models.branches.estimator, X, xyz[tree], bp.predict_voxel)
     labels[tree[~major]] = L.MINOR
+    major_probability = np.ones(len(xyz))
+    major_probability[tree] = probability
     counts["minor"] = int((~major).sum())
     counts["major"] = int(major.sum())
     finished("branch_classifier")
@@ -213,4 +218,5 @@ def run(
         warnings=warnings,
         timings=timings,
         counts=counts,
+        major_probability=major_probability,
     )

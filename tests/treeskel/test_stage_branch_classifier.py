@@ -49,3 +49,22 @@ def test_voxel_rows_and_targets():
     # the paper's per-point mode is the identity
     rows0, inv0 = voxel_rows(xyz, X, 0)
     assert np.array_equal(rows0, X) and np.array_equal(inv0, np.arange(5000))
+
+
+def test_the_probability_goes_with_a_mask_equal_to_the_forests_own_prediction():
+    from treeskel.stages.branch_classifier import classify_with_probability, voxel_rows
+
+    rng = np.random.default_rng(2)
+    X = rng.random((3000, 4)).astype(np.float32)
+    y = (X[:, 0] + 0.3 * rng.standard_normal(3000) > 0.5).astype(int)  # noisy: many votes split
+    model = make_forest(BranchClassifierParams(n_estimators=8, max_depth=6)).fit(X, y)
+    major, p = classify_with_probability(model, X)
+    assert major.tolist() == (model.predict(X) == 1).tolist()
+    # threads add the trees' votes in any order: equal to the last bits only
+    assert np.allclose(p, model.predict_proba(X)[:, 1], rtol=0, atol=1e-12)
+    assert ((p > 0) & (p < 1)).any() and (p[major] >= 0.5).all()
+    xyz = rng.random((3000, 3))
+    major_v, p_v = classify_with_probability(model, X, xyz, 0.2)
+    rows, inverse = voxel_rows(xyz, X, 0.2)
+    assert major_v.tolist() == (model.predict(rows)[inverse] == 1).tolist()
+    assert classify(model, X, xyz, 0.2).tolist() == major_v.tolist()

@@ -86,11 +86,27 @@ def classify(model, X: np.ndarray, xyz: np.ndarray | None = None, voxel: float =
     voxel : float
         Classify voxels of this edge (mean features) instead of points; 0 classifies every point.
     """
+    return classify_with_probability(model, X, xyz, voxel)[0]
+
+
+def classify_with_probability(
+    model, X: np.ndarray, xyz: np.ndarray | None = None, voxel: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`classify`'s mask and every point's probability of major wood (the forest's vote share).
+
+    The mask is exactly the forest's ``predict`` (the class with the larger probability, minor on a tie).
+    """
     if voxel > 0 and xyz is not None:
         rows, inverse = voxel_rows(xyz, X, voxel)
     else:
         rows, inverse = np.asarray(X), np.arange(len(X))
-    out = np.zeros(len(rows), dtype=bool)
+    major = np.zeros(len(rows), dtype=bool)
+    probability = np.zeros(len(rows))
+    classes = list(model.classes_)
     for start in range(0, len(rows), CHUNK):
-        out[start : start + CHUNK] = model.predict(rows[start : start + CHUNK]) == 1
-    return out[inverse]
+        proba = model.predict_proba(rows[start : start + CHUNK])
+        p_major = proba[:, classes.index(1)] if 1 in classes else np.zeros(len(proba))
+        p_minor = proba[:, classes.index(0)] if 0 in classes else np.zeros(len(proba))
+        major[start : start + CHUNK] = p_major > p_minor
+        probability[start : start + CHUNK] = p_major
+    return major[inverse], probability[inverse]

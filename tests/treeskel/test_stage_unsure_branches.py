@@ -1,0 +1,69 @@
+"""Stage 9d: side branches the branch forest is unsure of are folded into minor wood."""
+
+import numpy as np
+import pytest
+
+from treeskel.params import PipelineParams
+from treeskel.stages.unsure_branches import node_confidence, unsure_branches
+
+
+def _tree():
+    # trunk 0-1; branch 2-3-4 off trunk node 1; side branch 5-6 off 3 (with 7 on 6); side branch 8 off 3
+    parent = np.array([-1, 0, 1, 2, 3, 3, 5, 6, 3])
+    points = np.array([500, 500, 80, 80, 80, 10, 10, 10, 10])
+    return parent, points
+
+
+def test_a_side_branch_under_the_confidence_is_cut_with_what_it_carries():
+    parent, points = _tree()
+    confidence = np.array([1, 1, 0.95, 0.95, 0.9, 0.6, 0.72, 0.62, 0.95])
+    cut = unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0.7)
+    # 5-6-7 weighs (0.6 + 0.72 + 0.62) / 3 = 0.647: cut whole, though node 6 alone is over 0.7
+    assert cut.tolist() == [False, False, False, False, False, True, True, True, False]
+
+
+def test_the_mean_is_weighted_by_points_and_the_carrier_is_never_cut():
+    parent, points = _tree()
+    points = points.copy()
+    points[6] = 100  # a heavy confident node inside the side branch lifts its mean over 0.7
+    confidence = np.array([1, 1, 0.95, 0.95, 0.1, 0.6, 0.8, 0.6, 0.95])
+    cut = unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0.7)
+    assert not cut[5:8].any()
+    # node 4 is the continuation of 3 only by points: with the side branch heavier it becomes a side branch
+    assert cut.tolist() == [False, False, False, False, True, False, False, False, False]
+
+
+def test_trunk_nodes_and_unreached_nodes_stay_and_zero_cuts_nothing():
+    parent, points = _tree()
+    confidence = np.full(9, 0.1)
+    assert not unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0).any()
+    cut = unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0.7)
+    assert not cut[:2].any()
+    reached = np.ones(9, bool)
+    reached[5:8] = False
+    parent2 = parent.copy()
+    parent2[5] = -1
+    cut = unsure_branches(parent2, reached, 2, confidence, points, min_confidence=0.7)
+    assert not cut[5:8].any()
+
+
+def test_a_leading_branch_the_forest_doubts_goes_too():
+    # two branches off trunk node 1: trunk slice 2 carries on, branch 3-4 is doubted
+    parent = np.array([-1, 0, 1, 1, 3])
+    points = np.array([100, 100, 100, 20, 20])
+    confidence = np.array([1, 1, 1, 0.55, 0.6])
+    cut = unsure_branches(parent, np.ones(5, bool), 3, confidence, points, min_confidence=0.7)
+    assert cut.tolist() == [False, False, False, True, True]
+
+
+def test_node_confidence_is_the_mean_probability_of_its_points():
+    conf, count = node_confidence(np.array([0, 0, 2]), np.array([0.5, 1.0, 0.8]), 4)
+    assert conf.tolist() == pytest.approx([0.75, 1.0, 0.8, 1.0])
+    assert count.tolist() == [2, 0, 1, 0]
+
+
+def test_the_paper_behaviour_cuts_nothing_and_the_parameter_is_validated():
+    assert PipelineParams.paper().graph.min_side_confidence == 0
+    assert PipelineParams().graph.min_side_confidence == 0.7
+    with pytest.raises(ValueError):
+        PipelineParams.model_validate({"graph": {"min_side_confidence": 1.5}})
