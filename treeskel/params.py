@@ -284,10 +284,12 @@ class GraphParams(BaseModel):
     min_side_confidence: float = Field(
         0.7, ge=0, le=1,
         description="Side branches (subtrees off a fork, other than the child carrying most points) whose points' mean "
-        "major probability from the branch forest is under this are cut and their points become minor wood: twigs and "
-        "fringe the forest called major only just (treeskel.stages.unsure_branches; 0: keep, the paper's behaviour). "
-        "Held-out synthetic trees, full pipeline: side branches off the true skeleton have a median confidence of 0.67, "
-        "those on major wood 0.94. Not used with preprocessing that gives no probabilities (perfect labels).",
+        "major probability from the branch forest is under this share of the tree's typical one (the median over the "
+        "branch points that build nodes) are cut and their points become minor wood: twigs and fringe the forest called "
+        "major only just (treeskel.stages.unsure_branches; 0: keep, the paper's behaviour). Held-out synthetic trees, "
+        "full pipeline: side branches off the true skeleton have a median confidence of 0.67, those on major wood 0.94, "
+        "the typical one is 0.97-1.0; on real clouds the forest is less sure of everything (typical 0.51-0.95), hence "
+        "the share. Not used with preprocessing that gives no probabilities (perfect labels).",
     )
     contact_tip_gap: float = Field(
         0.15, ge=0, le=1,

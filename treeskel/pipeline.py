@@ -35,7 +35,7 @@ from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
 from treeskel.stages.thin_tips import major_share, thin_tips
 from treeskel.stages.trunk import Cylinder, find_trunk
-from treeskel.stages.unsure_branches import node_confidence, unsure_branches
+from treeskel.stages.unsure_branches import node_confidence, typical_confidence, unsure_branches
 
 Progress = Callable[[str, float], None]
 
@@ -268,9 +268,11 @@ def skeletonise(
     unsure = np.zeros(len(centres), bool)
     probability = getattr(pre, "major_probability", None)
     if graph_params.min_side_confidence > 0 and probability is not None:
-        confidence, node_points = node_confidence(node_of_sub[in_graph], np.asarray(probability)[in_graph], len(centres))
+        graph_probability = np.asarray(probability)[in_graph]
+        confidence, node_points = node_confidence(node_of_sub[in_graph], graph_probability, len(centres))
+        typical = typical_confidence(graph_probability[node_of_sub[in_graph] >= n_trunk])
         unsure = unsure_branches(tree.parent, tree.reached, n_trunk, confidence, node_points,
-                                 min_confidence=graph_params.min_side_confidence)
+                                 min_confidence=graph_params.min_side_confidence, typical=typical)
         tree = dataclasses.replace(tree, reached=tree.reached & ~unsure, parent=np.where(unsure, -1, tree.parent))
         thin |= unsure
     clock.stage("graph", _STAGES[2][1])

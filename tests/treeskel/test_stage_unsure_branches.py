@@ -67,3 +67,20 @@ def test_the_paper_behaviour_cuts_nothing_and_the_parameter_is_validated():
     assert PipelineParams().graph.min_side_confidence == 0.7
     with pytest.raises(ValueError):
         PipelineParams.model_validate({"graph": {"min_side_confidence": 1.5}})
+
+
+def test_the_threshold_is_a_share_of_the_trees_typical_confidence():
+    from treeskel.stages.unsure_branches import typical_confidence
+
+    parent, points = _tree()
+    # a tree the forest is unsure of everywhere (a real cloud far from its training trees): nothing is cut
+    confidence = np.array([0.6, 0.6, 0.6, 0.58, 0.6, 0.52, 0.55, 0.53, 0.6])
+    typical = typical_confidence(np.repeat(confidence, points))
+    assert typical == pytest.approx(0.6)
+    assert not unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0.7, typical=typical).any()
+    # the same side branch in a tree the forest is sure of goes
+    sure = np.where(np.arange(9) < 5, 0.99, confidence)
+    typical = typical_confidence(np.repeat(sure, points))
+    cut = unsure_branches(parent, np.ones(9, bool), 2, sure, points, min_confidence=0.7, typical=typical)
+    assert cut.tolist() == [False, False, False, False, False, True, True, True, True]
+    assert typical_confidence(np.zeros(0)) == 1.0

@@ -5,12 +5,16 @@ one half build nodes. Real branches are called with confidence: their points' me
 high all along. A twig or a strand of sky fringe that the forest let through is called major only
 just: its mean probability stays near one half. A *side branch* is the subtree hanging from a
 fork other than the child carrying most points (the parent's continuation), and its *confidence*
-is the mean major probability of all its points. Side branches under ``min_confidence`` are cut
+is the mean major probability of all its points. Side branches under ``min_confidence`` times the
+tree's *typical* confidence (the median probability of the branch points that build nodes) are cut
 with everything they carry; their points become minor wood.
 
 On the held-out synthetic trees (full pipeline, after :mod:`treeskel.stages.thin_tips`) the side
 branches that lie off the true skeleton have a median confidence of 0.67 (nine in ten under
-0.75); those on major wood a median of 0.94 (one in ten under 0.84).
+0.75); those on major wood a median of 0.94 (one in ten under 0.84); the typical confidence is
+0.97-1.0. The threshold is relative because the forest is trained on synthetic trees: on the 20 real
+clouds in the project's test data its typical confidence is 0.51-0.95 (median 0.58), and a fixed
+0.7 cut most of their branches (one tree from 155 segments to 11).
 
 Examples
 --------
@@ -20,6 +24,8 @@ Examples
 >>> confidence = np.array([1.0, 0.95, 0.9, 0.9, 0.62, 0.66])
 >>> unsure_branches(parent, np.ones(6, bool), 1, confidence, points, min_confidence=0.7).tolist()
 [False, False, False, False, True, True]
+>>> unsure_branches(parent, np.ones(6, bool), 1, confidence, points, min_confidence=0.7, typical=0.6).tolist()
+[False, False, False, False, False, False]
 """
 
 from __future__ import annotations
@@ -34,6 +40,11 @@ def node_confidence(graph_node: np.ndarray, probability: np.ndarray, n_nodes: in
     return np.divide(total, count, out=np.ones(n_nodes), where=count > 0), count
 
 
+def typical_confidence(probability: np.ndarray) -> float:
+    """The median major probability of the points that build branch nodes (1 when there are none)."""
+    return float(np.median(probability)) if len(probability) else 1.0
+
+
 def unsure_branches(
     parent: np.ndarray,
     reached: np.ndarray,
@@ -42,8 +53,9 @@ def unsure_branches(
     points: np.ndarray,
     *,
     min_confidence: float,
+    typical: float = 1.0,
 ) -> np.ndarray:
-    """Mask of the nodes of side branches whose point-weighted confidence is under ``min_confidence``.
+    """Mask of the nodes of side branches whose point-weighted confidence is under ``min_confidence * typical``.
 
     Parameters
     ----------
@@ -55,7 +67,9 @@ def unsure_branches(
     points : ndarray of shape (n,)
         Points of each node: the weights of the mean.
     min_confidence : float
-        0 cuts nothing.
+        Share of ``typical``; 0 cuts nothing.
+    typical : float
+        The tree's typical confidence (:func:`typical_confidence`).
 
     Returns
     -------
@@ -65,6 +79,7 @@ def unsure_branches(
     cut = np.zeros(n, bool)
     if min_confidence <= 0 or n == 0:
         return cut
+    threshold = min_confidence * typical
     member = reached & (parent >= 0)
     member[member] &= reached[parent[member]]
     children: list[list[int]] = [[] for _ in range(n)]
@@ -85,7 +100,7 @@ def unsure_branches(
             continue
         carrier = max(children[v], key=lambda c: (weight[c], -c))
         for c in children[v]:
-            if c == carrier or c < n_trunk or weight[c] <= 0 or mass[c] >= min_confidence * weight[c]:
+            if c == carrier or c < n_trunk or weight[c] <= 0 or mass[c] >= threshold * weight[c]:
                 continue
             stack = [c]
             while stack:
