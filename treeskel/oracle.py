@@ -19,7 +19,10 @@ from treeskel.stages.trunk import Cylinder
 
 @dataclass(frozen=True)
 class OraclePreprocessed:
-    """The fields of ``treeskel.preprocess.Preprocessed`` that the skeleton stages read."""
+    """The fields of ``treeskel.preprocess.Preprocessed`` that the skeleton stages read.
+
+    No ``major_probability``: perfect labels carry no doubt, so the side-branch confidence stage is off.
+    """
 
     transform: np.ndarray
     sample_index: np.ndarray

@@ -165,7 +165,9 @@ def skeletonise(
     cloud : Cloud
         The input cloud (for its size; labels are per input point).
     pre : Preprocessed
-        ``transform``, ``sample_index``, ``inverse``, ``xyz``, ``labels``, ``cylinder``, ``warnings``, ``timings``.
+        ``transform``, ``sample_index``, ``inverse``, ``xyz``, ``labels``, ``cylinder``, ``warnings``, ``timings``;
+        optionally ``major_probability`` (the branch forest's, per subsampled point), without which the
+        side-branch confidence stage (``graph.min_side_confidence``) does not run.
     params : PipelineParams, optional
     progress : callable, optional
     models : ModelSet, optional

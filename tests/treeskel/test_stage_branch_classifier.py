@@ -67,4 +67,10 @@ def test_the_probability_goes_with_a_mask_equal_to_the_forests_own_prediction():
     major_v, p_v = classify_with_probability(model, X, xyz, 0.2)
     rows, inverse = voxel_rows(xyz, X, 0.2)
     assert major_v.tolist() == (model.predict(rows)[inverse] == 1).tolist()
+    assert np.allclose(p_v, model.predict_proba(rows)[inverse, 1], rtol=0, atol=1e-12)
     assert classify(model, X, xyz, 0.2).tolist() == major_v.tolist()
+    # a forest that saw one class only
+    for y1 in (np.ones(3000, int), np.zeros(3000, int)):
+        one = make_forest(BranchClassifierParams(n_estimators=2, max_depth=2)).fit(X, y1)
+        major1, p1 = classify_with_probability(one, X)
+        assert major1.tolist() == (one.predict(X) == 1).tolist() and p1.tolist() == [float(y1[0])] * 3000

@@ -25,11 +25,19 @@ def test_a_side_branch_under_the_confidence_is_cut_with_what_it_carries():
 def test_the_mean_is_weighted_by_points_and_the_carrier_is_never_cut():
     parent, points = _tree()
     points = points.copy()
-    points[6] = 100  # a heavy confident node inside the side branch lifts its mean over 0.7
+    # side branch 5-6-7 (not the carrier: 4 carries 80 points): per node 0.6 / 0.9 / 0.6, a plain
+    # mean of 0.7; weighted by 2 / 20 / 2 points it is 0.875, and it stays
+    points[5:8] = (2, 20, 2)
+    confidence = np.array([1, 1, 0.95, 0.95, 0.9, 0.6, 0.9, 0.6, 0.95])
+    assert not unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0.8).any()
+    # the other way round (20 / 2 / 20) the weighted mean is 0.614: cut
+    points[5:8] = (20, 2, 20)
+    cut = unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0.8)
+    assert cut.tolist() == [False, False, False, False, False, True, True, True, False]
+    # the carrier is chosen by points: with the side branch heavier, node 4 is the side branch
+    points[6] = 100
     confidence = np.array([1, 1, 0.95, 0.95, 0.1, 0.6, 0.8, 0.6, 0.95])
     cut = unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0.7)
-    assert not cut[5:8].any()
-    # node 4 is the continuation of 3 only by points: with the side branch heavier it becomes a side branch
     assert cut.tolist() == [False, False, False, False, True, False, False, False, False]
 
 
@@ -39,12 +47,17 @@ def test_trunk_nodes_and_unreached_nodes_stay_and_zero_cuts_nothing():
     assert not unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0).any()
     cut = unsure_branches(parent, np.ones(9, bool), 2, confidence, points, min_confidence=0.7)
     assert not cut[:2].any()
+    # an unreached subtree (its parent links left in place) is not judged
     reached = np.ones(9, bool)
     reached[5:8] = False
-    parent2 = parent.copy()
-    parent2[5] = -1
-    cut = unsure_branches(parent2, reached, 2, confidence, points, min_confidence=0.7)
-    assert not cut[5:8].any()
+    doubt = np.where((np.arange(9) >= 5) & (np.arange(9) <= 7), 0.1, 1.0)
+    cut = unsure_branches(parent, reached, 2, doubt, points, min_confidence=0.7)
+    assert not cut.any()
+    # a trunk slice lighter than a branch beside it is the side child there, and still never cut
+    parent = np.array([-1, 0, 1, 1, 3])
+    points = np.array([100, 100, 5, 200, 200])
+    confidence = np.array([1.0, 1.0, 0.1, 1.0, 1.0])
+    assert not unsure_branches(parent, np.ones(5, bool), 3, confidence, points, min_confidence=0.7).any()
 
 
 def test_a_leading_branch_the_forest_doubts_goes_too():
@@ -84,3 +97,30 @@ def test_the_threshold_is_a_share_of_the_trees_typical_confidence():
     cut = unsure_branches(parent, np.ones(9, bool), 2, sure, points, min_confidence=0.7, typical=typical)
     assert cut.tolist() == [False, False, False, False, False, True, True, True, True]
     assert typical_confidence(np.zeros(0)) == 1.0
+
+
+def test_in_the_pipeline_a_doubted_side_branch_becomes_minor_wood():
+    from dataclasses import replace
+
+    from tests.treeskel._trees import hand_tree, perfect_pre
+    from treeskel import labels as L
+    from treeskel.cloud import Cloud
+    from treeskel.pipeline import skeletonise
+
+    tree = hand_tree(seed=1)
+    cloud = Cloud(tree.xyz)
+    # the forest is sure of all wood but the first scaffold's side branch (the thin tube off it)
+    side = (tree.truth == L.leading(1)) & (np.linalg.norm(tree.xyz - tree.forks[1], axis=1) > 0.08)
+    side &= np.abs((tree.xyz - tree.forks[1]) @ np.array([0.0, 0.0, 1.0])) < 0.4
+    probability = np.where(side, 0.55, 0.99)
+    plain = skeletonise(cloud, perfect_pre(tree.xyz), PipelineParams())  # no probabilities: the stage is off
+    assert plain.report.counts["n_unsure_nodes_cut"] == 0
+    pre = replace(perfect_pre(tree.xyz))
+    object.__setattr__(pre, "major_probability", probability)
+    doubted = skeletonise(cloud, pre, PipelineParams())
+    assert doubted.report.counts["n_unsure_nodes_cut"] > 0
+    became_minor = (doubted.labels == L.MINOR) & (plain.labels != L.MINOR)
+    assert became_minor.any() and side[became_minor].mean() > 0.8
+    assert not ((doubted.labels == L.MINOR) & ~side & (plain.labels != L.MINOR)).sum() > 0.05 * became_minor.sum()
+    paper = skeletonise(cloud, pre, PipelineParams.paper())
+    assert paper.report.counts["n_unsure_nodes_cut"] == 0

@@ -92,7 +92,7 @@ def classify(model, X: np.ndarray, xyz: np.ndarray | None = None, voxel: float =
 def classify_with_probability(
     model, X: np.ndarray, xyz: np.ndarray | None = None, voxel: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`classify`'s mask and every point's probability of major wood (the forest's vote share).
+    """:func:`classify`'s mask and every point's probability of major wood (the mean of its trees' class probabilities).
 
     The mask is exactly the forest's ``predict`` (the class with the larger probability, minor on a tie).
     """

@@ -12,9 +12,9 @@ with everything they carry; their points become minor wood.
 On the held-out synthetic trees (full pipeline, after :mod:`treeskel.stages.thin_tips`) the side
 branches that lie off the true skeleton have a median confidence of 0.67 (nine in ten under
 0.75); those on major wood a median of 0.94 (one in ten under 0.84); the typical confidence is
-0.97-1.0. The threshold is relative because the forest is trained on synthetic trees: on the 20 real
-clouds in the project's test data its typical confidence is 0.51-0.95 (median 0.58), and a fixed
-0.7 cut most of their branches (one tree from 155 segments to 11).
+0.97-1.0. The threshold is relative because the forest is trained on synthetic trees: on the 17 real
+clouds in the project's test data that give a skeleton its typical confidence is 0.51-0.95 (median
+0.58), and a fixed 0.7 cut most of their branches (one tree from 155 segments to 11).
 
 Examples
 --------
