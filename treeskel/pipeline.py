@@ -276,7 +276,6 @@ def skeletonise(
         unsure = unsure_branches(tree.parent, tree.reached, n_trunk, confidence, node_points,
                                  min_confidence=graph_params.min_side_confidence, typical=typical)
         tree = dataclasses.replace(tree, reached=tree.reached & ~unsure, parent=np.where(unsure, -1, tree.parent))
-        thin |= unsure
     clock.stage("graph", _STAGES[2][1])
 
     # Stage 10: leading branches and labels.
@@ -296,7 +295,7 @@ def skeletonise(
     node_code = np.where(lead.branch_of_node > 0, L.LEADING_BASE + lead.branch_of_node, L.UNASSIGNED).astype(np.int32)
     node_code[:n_trunk] = L.TRUNK
     node_code[stub] = L.TRUNK
-    node_code[thin] = L.MINOR
+    node_code[thin | unsure] = L.MINOR
     sub_labels[branch_idx] = node_code[node_of_sub[branch_idx]]
     sub_labels = label_from_skeleton(xyz, halo, sub_labels, node_of_sub >= 0, graph_params.max_gap, L.NOISE)
     labels = sub_labels[inverse]
@@ -331,7 +330,7 @@ def skeletonise(
         n_hole_bridges=int(tree.bridges),
         n_halo_points=int(halo.sum()),
         n_nodes_left_out=int((~tree.reached).sum()),
-        n_tip_nodes_cut=int((thin & ~unsure).sum()),
+        n_tip_nodes_cut=int(thin.sum()),
         n_unsure_nodes_cut=int(unsure.sum()),
         n_contacts_rejoined=int(n_rejoined),
         n_segments=len(graph.segments),

@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from treeskel.stages.leading import depth_order
+
 
 def node_confidence(graph_node: np.ndarray, probability: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
     """Mean major probability and point count of every node (1 and 0 for a node without points)."""
@@ -85,9 +87,7 @@ def unsure_branches(
     children: list[list[int]] = [[] for _ in range(n)]
     for v in np.flatnonzero(member):
         children[parent[v]].append(int(v))
-    order = [int(v) for v in np.flatnonzero(reached & ~member)]
-    for v in order:  # grows while iterating: every reached node, parents first
-        order.extend(children[v])
+    order = depth_order(parent, reached)
     weight = np.asarray(points, float).copy()
     mass = weight * np.asarray(confidence, float)
     for v in reversed(order):
