@@ -15,6 +15,9 @@ fork-only reference graph and its true labels, in these settings:
 - ``full-kmeans``: the same with k-means branch nodes (not run unless asked for).
 - ``full-notips``: the full pipeline without cutting back branch ends that run on into shoots
   (``graph.min_tip_share = 0``; not run unless asked for): the gain of :mod:`treeskel.stages.thin_tips`.
+- ``full-nocontext``: the full pipeline with the first branch forest's call standing (no context
+  forest, ``branches.context_radii = ()``; not run unless asked for): the gain of
+  :mod:`treeskel.stages.branch_context`.
 - ``oracle-nocontacts``, ``full-nocontacts``: without hanging branches split at a contact back from
   their base (``graph.contact_tip_gap = 0``; not run unless asked for): the gain of
   :mod:`treeskel.stages.contacts`.
@@ -22,7 +25,7 @@ fork-only reference graph and its true labels, in these settings:
 Usage::
 
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
-        oracle-nocontacts,full-nocontacts]
+        full-nocontext,oracle-nocontacts,full-nocontacts]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -104,6 +107,7 @@ def main(argv=None) -> int:
               "oracle-kmeans": PipelineParams.model_validate(KMEANS), "full-kmeans": PipelineParams.model_validate(KMEANS),
               "oracle-nobridge": PipelineParams.model_validate({"graph": {"bridge_holes": False}}),
               "full-notips": PipelineParams.model_validate({"graph": {"min_tip_share": 0}}),
+              "full-nocontext": PipelineParams.model_validate({"branches": {"context_radii": []}}),
               "oracle-nocontacts": PipelineParams.model_validate({"graph": {"contact_tip_gap": 0}}),
               "full-nocontacts": PipelineParams.model_validate({"graph": {"contact_tip_gap": 0}}),
               "full": PipelineParams()}

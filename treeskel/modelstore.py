@@ -1,6 +1,6 @@
-"""Where the three classifiers live, and how they are saved and loaded safely.
+"""Where the four classifiers live, and how they are saved and loaded safely.
 
-A model directory holds, per role (``ground``, ``colour_noise``, ``branches``):
+A model directory holds, per role (``ground``, ``colour_noise``, ``branches``, ``branch_context``):
 
 - ``<role>.skops``: the fitted scikit-learn forest, written with :func:`skops.io.dump` (no pickle);
   loading accepts only the types in :data:`TRUSTED_TYPES` and refuses anything else;
@@ -34,7 +34,7 @@ import numpy as np
 from treeskel.errors import ModelError
 from treeskel.schema import ModelInfo
 
-ROLES = ("ground", "colour_noise", "branches")
+ROLES = ("ground", "colour_noise", "branches", "branch_context")
 
 #: Types a model file may contain besides skops' built-in safe set (numpy arrays, sklearn estimators).
 TRUSTED_TYPES = ["sklearn.tree._tree.Tree"]
@@ -89,14 +89,15 @@ class StoredModel:
 
 @dataclass(frozen=True)
 class ModelSet:
-    """The three classifiers of one run."""
+    """The four classifiers of one run (``branch_context`` reads ``branches``' calls in their neighbourhood)."""
 
     ground: StoredModel
     colour_noise: StoredModel
     branches: StoredModel
+    branch_context: StoredModel
 
     def infos(self) -> list[ModelInfo]:
-        return [self.ground.info, self.colour_noise.info, self.branches.info]
+        return [self.ground.info, self.colour_noise.info, self.branches.info, self.branch_context.info]
 
 
 def save(estimator: Any, directory: Path | str, role: str, version: str, feature_names, metadata: dict) -> ModelInfo:
@@ -160,7 +161,7 @@ def load_one(directory: Path | str, role: str, source: str | None = None) -> Sto
 
 
 def load(directory: Path | str, source: str | None = None) -> ModelSet:
-    """Load the three models of a directory (each checked against its sha256 and trusted types).
+    """Load the four models of a directory (each checked against its sha256 and trusted types).
 
     Raises
     ------
@@ -176,6 +177,6 @@ def load_default() -> ModelSet:
 
 
 def exists(directory: Path | str | None = None) -> bool:
-    """True when all three model files and their metadata are present in ``directory``."""
+    """True when all four model files and their metadata are present in ``directory``."""
     directory = Path(directory) if directory is not None else default_dir()
     return all((directory / f"{r}.skops").is_file() and (directory / f"{r}.json").is_file() for r in ROLES)

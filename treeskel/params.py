@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 _FROZEN = ConfigDict(frozen=True, extra="forbid")
 
@@ -95,6 +95,19 @@ class BranchClassifierParams(BaseModel):
         0.02, ge=0, le=0.2,
         description="Classify voxels of this edge (mean features; faster and on synthetic trees slightly more accurate) instead of points, m; 0: every point (paper).",
     )
+    context_radii: tuple[float, ...] = Field(
+        (0.03, 0.06, 0.12), max_length=6,
+        description="Radii at which a second forest reads the first forest's calls around every voxel (mean, share "
+        "major, maximum) before the final call, m; the context model is trained for these radii. Empty: the first "
+        "forest's call stands (paper).",
+    )
+
+    @field_validator("context_radii")
+    @classmethod
+    def _context_radii(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if any(not 0 < r <= 1 for r in v) or list(v) != sorted(set(v)):
+            raise ValueError("context_radii must be increasing, distinct and in (0, 1] m")
+        return v
 
 
 class CylinderParams(BaseModel):

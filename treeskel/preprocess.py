@@ -3,7 +3,8 @@
 :func:`run` subsamples (5 mm), levels on the ground plane, removes ground (forest), colour noise
 (forest, when the cloud has colour), statistical outliers and disconnected bits, fits the trunk
 cylinder and splits the remaining wood into major and minor branches (forest on the Table 1
-features). Everything after it (trunk, nodes, graph, leading branches) works on its result.
+features, its calls read again in their neighbourhood by the context forest where the cloud is like
+its training trees). Everything after it (trunk, nodes, graph, leading branches) works on its result.
 
 Labels of :attr:`Preprocessed.labels`: ``GROUND``, ``NOISE``, ``MINOR``, and ``UNASSIGNED`` for
 major-branch wood (trunk included), which the skeleton stages assign to the trunk or a leading branch.
@@ -22,7 +23,8 @@ from treeskel.cloud import Cloud
 from treeskel.errors import ModelError, PipelineError
 from treeskel.modelstore import ModelSet, StoredModel
 from treeskel.params import PipelineParams
-from treeskel.stages import branch_classifier, colour_noise, features, ground_filter, outliers
+from treeskel.stages import branch_context, colour_noise, features, ground_filter, outliers
+from treeskel.stages.branch_context import context_names
 from treeskel.stages.cylinder import TrunkCylinder, fit_trunk
 from treeskel.stages.ground import apply_transform, fit_ground
 from treeskel.stages.subsample import subsample
@@ -52,7 +54,8 @@ class Preprocessed:
     labels : ndarray of shape (m,), int32
         ``GROUND``, ``NOISE``, ``MINOR`` or ``UNASSIGNED`` (major wood, trunk included).
     major_probability : ndarray of shape (m,) or None
-        The branch forest's probability of major wood for the points it classified (1 elsewhere).
+        The probability of major wood of the forest that made the final call (the context forest
+        where it ran, else the branch forest) for the points classified (1 elsewhere).
     cylinder : TrunkCylinder or None
         The trunk cylinder in the levelled frame.
     warnings : list of str
@@ -74,11 +77,20 @@ class Preprocessed:
 
 
 def _check_features(model: StoredModel, names: tuple[str, ...]) -> None:
-    if model.feature_names and tuple(model.feature_names) != tuple(names):
+    if not model.feature_names or tuple(model.feature_names) == tuple(names):
+        return
+    if "p_major" in names and tuple(model.feature_names[: names.index("p_major") + 1]) == names[: names.index("p_major") + 1]:
+        def radii(cols) -> str:
+            return ", ".join(c[len("mean_p_"):] for c in cols if c.startswith("mean_p_")) or "none"
+
         raise ModelError(
-            f"the {model.info.name} model was trained on other features than this treeskel computes; "
-            "run `treeskel train` to rebuild the models"
+            f"the {model.info.name} model was trained for context radii {radii(model.feature_names)}, not "
+            f"{radii(names)}; use those radii or train models for these (`treeskel train`)"
         )
+    raise ModelError(
+        f"the {model.info.name} model was trained on other features than this treeskel computes; "
+        "run `treeskel train` to rebuild the models"
+    )
 
 
 def _colour_usable(rgb: np.ndarray | None) -> str | None:
@@ -134,6 +146,11 @@ def run(
     _check_features(models.ground, ground_filter.FEATURE_NAMES)
     _check_features(models.colour_noise, colour_noise.FEATURE_NAMES)
     _check_features(models.branches, features.feature_names(params.branches.normalise_counts))
+    if params.branches.context_radii:
+        _check_features(
+            models.branch_context,
+            features.feature_names(params.branches.normalise_counts) + context_names(params.branches.context_radii),
+        )
     if len(cloud) < 3:
         raise PipelineError(f"the cloud has {len(cloud)} points; at least 3 are needed")
     timings: list[tuple[str, float]] = []
@@ -201,7 +218,16 @@ def run(
     X = features.compute(xyz[tree], bp.radii, bp.feature_grids, cylinder, normalise_counts=bp.normalise_counts)
     finished("features")
 
-    major, probability = branch_classifier.classify_with_probability(models.branches.estimator, X, xyz[tree], bp.predict_voxel)
+    floor = float(models.branch_context.metadata.get("min_typical_confidence", 0.0))
+    call = branch_context.classify(
+        models.branches.estimator, models.branch_context.estimator, X, xyz[tree], bp.predict_voxel, bp.context_radii, floor
+    )
+    major, probability = call.major, call.probability
+    if bp.context_radii and not call.context_applied and len(tree):
+        warnings.append(
+            f"branch context not applied: the branch forest is less sure of this cloud (typical confidence "
+            f"{call.typical:.2f}) than of any tree the context model learnt from ({floor:.2f})"
+        )
     labels[tree[~major]] = L.MINOR
     major_probability = np.ones(len(xyz))
     major_probability[tree] = probability

@@ -1,4 +1,4 @@
-"""Training the three classifiers (``treeskel train``), deterministically, on synthetic or labelled trees.
+"""Training the four classifiers (``treeskel train``), deterministically, on synthetic or labelled trees.
 
 Default models are trained on synthetic trees (:func:`treeskel.synth.make_tree`) with seeds
 ``seed * n_trees + i`` for ``i < n_trees``, which must stay below :data:`FIRST_EVALUATION_SEED`
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,8 +34,9 @@ from treeskel.params import PipelineParams
 FIRST_EVALUATION_SEED = 1000
 DEFAULT_TREES = 12
 #: Bumped whenever the training rows or targets change: ``treeskel train --if-missing`` retrains
-#: synthetic models of an older version. 2: fringe-dominated voxels are minor targets.
-TRAINING_VERSION = 2
+#: synthetic models of an older version. 2: fringe-dominated voxels are minor targets. 3: the
+#: context forest (``branch_context``) joins the set.
+TRAINING_VERSION = 3
 
 
 def synthetic_tree(seed: int, points: tuple[int, int] = (80_000, 1_200_000)):
@@ -64,8 +66,8 @@ def _cap(rng: np.random.Generator, n: int, cap: int) -> np.ndarray:
 
 
 def training_rows(
-    cloud: Cloud, truth: np.ndarray, params: PipelineParams, seed: int, rows_per_tree: int
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    cloud: Cloud, truth: np.ndarray, params: PipelineParams, seed: int, rows_per_tree: int, with_voxels: bool = False
+):
     """Feature rows and targets per role from one labelled cloud, as the pipeline would see them.
 
     The ground rows come from the pipeline's own subsample, levelling and candidate band; the colour
@@ -73,13 +75,18 @@ def training_rows(
     leading, unassigned), with features computed on what that stage sees at run time (wood, plus
     the fringe noise when the cloud has no colour, after outlier removal, with the trunk cylinder),
     as voxel rows when ``params.branches.predict_voxel`` is set (target: at least half of the voxel's points are major wood). Target 1 is ground, noise and major respectively.
+
+    Returns a dict role -> ``(X, y)``; with ``with_voxels``, also the tree's :class:`BranchVoxels`
+    (None when it teaches no branch rows), for the context forest.
     """
     from treeskel.stages import branch_classifier, colour_noise, features, ground_filter, outliers
     from treeskel.stages.cylinder import fit_trunk
+    from treeskel.stages.grid import voxel_centroids
     from treeskel.stages.ground import apply_transform, fit_ground
     from treeskel.stages.subsample import subsample
 
     rng = np.random.default_rng(seed)
+    voxels = None
     truth = np.asarray(truth)
     sub = subsample(cloud.xyz, params.subsample)
     lab = truth[sub.index]
@@ -118,7 +125,55 @@ def training_rows(
         yv = branch_classifier.voxel_targets(inverse, L.is_major(lab[ctx]))
         pick = _cap(rng, len(yv), rows_per_tree)
         rows["branches"] = (Xv[pick], yv[pick])
-    return rows
+        if with_voxels:
+            centroids, counts, _ = voxel_centroids(xyz[ctx], params.branches.predict_voxel)
+            if params.branches.predict_voxel <= 0:
+                centroids, counts = xyz[ctx], np.ones(len(ctx))
+            voxels = BranchVoxels(Xv, yv, centroids, counts, pick)
+    return (rows, voxels) if with_voxels else rows
+
+
+@dataclass(frozen=True)
+class BranchVoxels:
+    """Every branch row of one training tree (uncapped), where it lies, and which rows were kept."""
+
+    X: np.ndarray
+    y: np.ndarray
+    centroids: np.ndarray
+    counts: np.ndarray
+    pick: np.ndarray
+
+
+def context_rows(tables: list[BranchVoxels], params: PipelineParams, seed: int, n_jobs: int):
+    """Rows and targets of the context forest, from out-of-fold first-forest probabilities, and each
+    tree's :func:`~treeskel.stages.branch_context.typical_confidence` under them.
+
+    At run time the first forest has never seen the tree it classifies, so its probabilities on a
+    training tree must come from a forest that did not learn from that tree: the trees are split in
+    two alternating halves, each classified by a forest fitted on the other half's rows. A single tree
+    is split instead into two checkerboards of 0.5 m cells (the halves then never share a cell).
+    """
+    from treeskel.stages.branch_context import context_features, typical_confidence
+    from treeskel.stages.branch_context import context_rows as stack
+
+    if len(tables) >= 2:
+        groups = [np.full(len(t.y), i % 2) for i, t in enumerate(tables)]
+    else:
+        groups = [np.floor(t.centroids / 0.5).astype(np.int64).sum(axis=1) % 2 for t in tables]
+    proba = [np.zeros(len(t.y)) for t in tables]
+    for g in (0, 1):
+        X = np.concatenate([t.X[t.pick][gr[t.pick] != g] for t, gr in zip(tables, groups, strict=True)])
+        y = np.concatenate([t.y[t.pick][gr[t.pick] != g] for t, gr in zip(tables, groups, strict=True)])
+        if len(np.unique(y)) < 2:
+            raise TreeskelError("a half of the branch training rows holds only one class; add clouds that have both")
+        half = _forest("branches", params, seed, n_jobs).fit(X, y)
+        for t, gr, p in zip(tables, groups, proba, strict=True):
+            if (gr == g).any():
+                p[gr == g] = half.predict_proba(t.X[gr == g])[:, list(half.classes_).index(1)]
+    radii = params.branches.context_radii
+    X = [stack(t.X[t.pick], p[t.pick], context_features(t.centroids, t.counts, p, radii)[t.pick]) for t, p in zip(tables, proba, strict=True)]
+    typical = [typical_confidence(p, t.counts) for t, p in zip(tables, proba, strict=True)]
+    return np.concatenate(X), np.concatenate([t.y[t.pick] for t in tables]), typical
 
 
 def _forest(role: str, params: PipelineParams, seed: int, n_jobs: int):
@@ -182,19 +237,24 @@ def train(
     """
     from treeskel.modelstore import FORMAT_VERSION, ROLES, save
     from treeskel.stages import colour_noise, features, ground_filter
+    from treeskel.stages.branch_context import context_names
 
     params = params or PipelineParams()
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     rows: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {r: [] for r in ROLES}
+    # The context forest learns from the branch forest's out-of-fold calls on the same trees.
+    tables: list[BranchVoxels] = []
     sources: dict[str, str] = {}
     for path in from_clouds or ():
         cloud, truth = _read_labelled(Path(path))
-        for role, r in training_rows(cloud, truth, params, seed, rows_per_tree).items():
+        taught, voxels = training_rows(cloud, truth, params, seed, rows_per_tree, with_voxels=True)
+        for role, r in taught.items():
             rows[role].append(r)
             sources[role] = "user"
+        tables += [voxels] if voxels is not None else []
         say(f"rows from {path}")
-    missing = [r for r in ROLES if not rows[r]]
+    missing = [r for r in ROLES if not rows[r] and r != "branch_context"]
     seeds = [seed * n_trees + i for i in range(n_trees)]
     if missing and seeds and max(seeds) >= FIRST_EVALUATION_SEED:
         raise ParameterError(
@@ -202,14 +262,26 @@ def train(
         )
     for s in seeds if missing else ():
         cloud, truth = synthetic_tree(s, tree_points)
-        for role, r in training_rows(cloud, truth, params, seed + s, rows_per_tree).items():
+        taught, voxels = training_rows(cloud, truth, params, seed + s, rows_per_tree, with_voxels=True)
+        for role, r in taught.items():
             if role in missing:
                 rows[role].append(r)
                 sources.setdefault(role, "synthetic")
+        if "branches" in missing and voxels is not None:
+            tables.append(voxels)
         say(f"rows from synthetic tree {s} ({len(cloud)} points)")
+    extra: dict[str, dict] = {r: {} for r in ROLES}
+    if tables:
+        Xc, yc, typical = context_rows(tables, params, seed, n_jobs)
+        rows["branch_context"] = [(Xc, yc)]
+        sources["branch_context"] = sources["branches"]
+        # The context forest is trusted only on clouds the first forest is as sure of as of these.
+        extra["branch_context"] = {"min_typical_confidence": min(typical), "typical_confidence": typical}
+        say(f"out-of-fold branch calls on {len(tables)} trees")
     result: dict = {}
     names = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
              "branches": features.feature_names(params.branches.normalise_counts)}  # fmt: skip
+    names["branch_context"] = names["branches"] + context_names(params.branches.context_radii)
     for role in ROLES:
         if not rows[role]:
             raise TreeskelError(f"no training rows for the {role} model (no tree had the classes it separates)")
@@ -218,15 +290,16 @@ def train(
         if len(np.unique(y)) < 2:
             raise TreeskelError(f"the {role} training rows hold only one class; add clouds that have both")
         t = time.perf_counter()
-        model = _forest(role, params, seed, n_jobs).fit(X, y)
+        model = _forest("branches" if role == "branch_context" else role, params, seed, n_jobs).fit(X, y)
+        n_trees_role = len(tables) if role == "branch_context" else len(rows[role])
         kind = "synth" if sources[role] == "synthetic" else "user"
-        version = f"{FORMAT_VERSION}.{features.FEATURES_VERSION}-{kind}{len(rows[role])}-s{seed}"
+        version = f"{FORMAT_VERSION}.{features.FEATURES_VERSION}-{kind}{n_trees_role}-s{seed}"
         meta = {
             "features_version": features.FEATURES_VERSION,
             "training_version": TRAINING_VERSION,
             "training": {
                 "source": sources[role],
-                "trees": len(rows[role]),
+                "trees": n_trees_role,
                 "synthetic_seeds": seeds if sources[role] == "synthetic" else [],
                 "rows": int(len(y)),
                 "positive_share": float(y.mean()),
@@ -235,6 +308,7 @@ def train(
                            ("n_estimators", "max_depth", "min_samples_split", "min_samples_leaf")},
                 "fit_seconds": round(time.perf_counter() - t, 2),
             },
+            **extra[role],
         }  # fmt: skip
         result[role] = save(model, out_dir, role, version, names[role], meta)
         say(f"{role}: {len(y)} rows, {time.perf_counter() - t:.1f} s")

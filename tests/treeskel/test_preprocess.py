@@ -71,4 +71,26 @@ def test_deterministic_and_errors(models, tree):
         preprocess.run(Cloud(np.zeros((2, 3))), SMALL, models)
     wrong = modelstore.StoredModel(models.branches.estimator, models.branches.info, ("x",), {})
     with pytest.raises(ModelError, match="treeskel train"):
-        preprocess.run(cloud, SMALL, modelstore.ModelSet(models.ground, models.colour_noise, wrong))
+        preprocess.run(cloud, SMALL, modelstore.ModelSet(models.ground, models.colour_noise, wrong, models.branch_context))
+    # the context forest is trained for its radii: other radii are refused with the remedy
+    other = SMALL.model_copy(update={"branches": SMALL.branches.model_copy(update={"context_radii": (0.05,)})})
+    with pytest.raises(ModelError, match="context radii"):
+        preprocess.run(cloud, other, models)
+
+
+def test_the_context_forest_runs_only_on_clouds_like_its_training_trees(models, tree):
+    cloud, truth = tree
+    applied = preprocess.run(cloud, SMALL, models)
+    assert not [w for w in applied.warnings if "branch context" in w]
+    off = SMALL.model_copy(update={"branches": SMALL.branches.model_copy(update={"context_radii": ()})})
+    first = preprocess.run(cloud, off, models)
+    assert not np.array_equal(first.labels, applied.labels)  # the context forest changed calls
+    # a context model that learnt only from trees the first forest was surer of than of this one
+    meta = {**models.branch_context.metadata, "min_typical_confidence": 1.01}
+    strict = modelstore.StoredModel(models.branch_context.estimator, models.branch_context.info,
+                                    models.branch_context.feature_names, meta)  # fmt: skip
+    skipped = preprocess.run(cloud, SMALL, modelstore.ModelSet(models.ground, models.colour_noise, models.branches, strict))
+    assert np.array_equal(skipped.labels, first.labels)
+    assert np.allclose(skipped.major_probability, first.major_probability, atol=1e-12)
+    (why,) = [w for w in skipped.warnings if "branch context" in w]
+    assert "not applied" in why and "(1.01)" in why

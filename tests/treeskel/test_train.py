@@ -10,6 +10,7 @@ from treeskel import modelstore
 from treeskel.cli import train as train_cli
 from treeskel.errors import ModelError, ParameterError
 from treeskel.params import PipelineParams
+from treeskel.stages.branch_context import context_names
 from treeskel.train import FIRST_EVALUATION_SEED, TRAINING_VERSION, train
 
 TINY = PipelineParams.model_validate(
@@ -40,6 +41,13 @@ def test_files_metadata_and_roundtrip(trained):
     X = np.random.default_rng(0).random((50, len(ms.branches.feature_names))).astype(np.float32)
     assert ms.branches.predict(X).shape == (50,)
     assert [i.name for i in ms.infos()] == list(modelstore.ROLES)
+    # the context forest reads the branch forest's features, its probability and the context columns,
+    # and records how sure the branch forest was of its (out-of-fold) training trees
+    ctx = ms.branch_context
+    assert ctx.feature_names == ms.branches.feature_names + context_names(TINY.branches.context_radii)
+    assert len(ctx.metadata["typical_confidence"]) == 2
+    assert ctx.metadata["min_typical_confidence"] == min(ctx.metadata["typical_confidence"])
+    assert 0.5 < ctx.metadata["min_typical_confidence"] <= 1
 
 
 def test_training_is_deterministic(trained, tmp_path):
@@ -100,6 +108,10 @@ def test_train_from_labelled_cloud(tmp_path):
     res = train(tmp_path / "m", from_clouds=[tmp_path / "mine.ply"], **{**KW, "n_trees": 1})
     meta = json.loads((tmp_path / "m" / "branches.json").read_text())
     assert meta["training"]["source"] == "user" and "-user1-" in res["branches"].version
+    # one cloud: the context forest learns from two checkerboard halves of it
+    meta = json.loads((tmp_path / "m" / "branch_context.json").read_text())
+    assert meta["training"]["source"] == "user" and "-user1-" in res["branch_context"].version
+    assert len(meta["typical_confidence"]) == 1
     # a role the cloud cannot teach comes from synthetic trees and says so
     for role in modelstore.ROLES:
         src = json.loads((tmp_path / "m" / f"{role}.json").read_text())["training"]["source"]
@@ -132,3 +144,27 @@ def test_cli_if_missing_retrains_outdated(trained, tmp_path):
     assert "format" in _unusable(old)
 
 
+
+
+def test_models_without_a_context_forest_or_for_other_radii_are_retrained(trained, tmp_path):
+    import argparse
+
+    from treeskel.cli.train import _unusable
+
+    d, _ = trained
+    other = PipelineParams.model_validate({"branches": {"context_radii": [0.05]}})
+    assert "branch_context model was trained on other features" in _unusable(d, other)
+    old = tmp_path / "before-context"
+    old.mkdir()
+    for f in d.iterdir():
+        if not f.name.startswith("branch_context"):
+            (old / f.name).write_bytes(f.read_bytes())
+    assert not modelstore.exists(old)
+    with pytest.raises(ModelError, match="branch_context model is missing"):
+        modelstore.load(old)
+    p = argparse.ArgumentParser()
+    train_cli.register(p.add_subparsers())
+    args = p.parse_args(["train", "--out", str(d), "--context-radii", "0.1,0.05"])
+    with pytest.raises(ParameterError, match="context-radii"):
+        args.func(args)
+    assert p.parse_args(["train", "--context-radii", "none"]).context_radii == ()

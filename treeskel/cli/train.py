@@ -1,4 +1,4 @@
-"""``treeskel train``: train the ground, colour-noise and branch classifiers (the default models)."""
+"""``treeskel train``: train the ground, colour-noise, branch and branch-context classifiers (the default models)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ from treeskel import modelstore
 from treeskel.train import DEFAULT_TREES, FIRST_EVALUATION_SEED, TRAINING_VERSION, train
 
 DESCRIPTION = f"""\
-Train the three random forests the pipeline needs (ground/tree, colour noise, major/minor branches)
-and save them with their version, sha256 and training metadata.
+Train the four random forests the pipeline needs (ground/tree, colour noise, major/minor branches,
+and the context forest that reads the branch forest's calls around every voxel) and save them with
+their version, sha256 and training metadata.
 
 By default they are trained on {DEFAULT_TREES} synthetic trees (seeds seed*trees .. seed*trees+trees-1,
 all below {FIRST_EVALUATION_SEED}: synthetic seeds from {FIRST_EVALUATION_SEED} on are kept for evaluation), with
@@ -41,20 +42,47 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, help="model directory (default: $TREESKEL_MODEL_DIR or ~/.local/share/treeskel/models)")
     p.add_argument(
         "--if-missing", action="store_true",
-        help="do nothing when the directory already holds three usable models (retrain damaged or outdated ones)",
+        help="do nothing when the directory already holds four usable models (retrain damaged or outdated ones)",
     )
     p.add_argument("--trees", type=int, default=DEFAULT_TREES, help=f"synthetic training trees (default: {DEFAULT_TREES})")
     p.add_argument("--seed", type=int, default=0, help="seed of the forests and the training trees (default: 0)")
     p.add_argument("--from-clouds", nargs="+", type=Path, metavar="CLOUD", help="labelled PLY/LAS/LAZ clouds to train on")
+    p.add_argument(
+        "--context-radii", type=_radii, default=None, metavar="R1,R2,...",
+        help="radii (m) of the context forest's neighbourhoods, or 'none' (default: 0.03,0.06,0.12); "
+        "jobs must then use the same branches.context_radii",
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
 
-def _unusable(directory: Path) -> str | None:
+def _radii(text: str) -> tuple[float, ...]:
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        return tuple(float(r) for r in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated radii in metres or 'none', got {text!r}") from None
+
+
+def _params(args: argparse.Namespace):
+    from treeskel.errors import ParameterError
+    from treeskel.params import PipelineParams
+
+    if args.context_radii is None:
+        return PipelineParams()
+    try:
+        return PipelineParams.model_validate({"branches": {"context_radii": args.context_radii}})
+    except ValueError as err:
+        raise ParameterError(f"--context-radii: {err.errors()[0]['msg']}") from None
+
+
+def _unusable(directory: Path, params=None) -> str | None:
     """Why the models in ``directory`` cannot serve this treeskel, or None when they can."""
     from treeskel.errors import ModelError
     from treeskel.params import PipelineParams
     from treeskel.stages import colour_noise, features, ground_filter
+    from treeskel.stages.branch_context import context_names
 
     try:
         ms = modelstore.load(directory)
@@ -62,6 +90,7 @@ def _unusable(directory: Path) -> str | None:
         return str(err)
     expected = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
                 "branches": features.feature_names(PipelineParams().branches.normalise_counts)}  # fmt: skip
+    expected["branch_context"] = expected["branches"] + context_names((params or PipelineParams()).branches.context_radii)
     for role in modelstore.ROLES:
         model = getattr(ms, role)
         if tuple(model.feature_names) != tuple(expected[role]):
@@ -81,8 +110,9 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--trees must be at least 1, got {args.trees}")
     if args.seed < 0:
         raise ParameterError(f"--seed must be >= 0, got {args.seed}")
+    params = _params(args)
     if args.if_missing and modelstore.exists(out):
-        problem = _unusable(out)
+        problem = _unusable(out, params)
         if problem is None:
             if not args.quiet:
                 print(f"models already present in {out}")
@@ -96,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(msg, file=sys.stderr, flush=True)
 
-    result = train(out, n_trees=args.trees, seed=args.seed, from_clouds=args.from_clouds, progress=say)
+    result = train(out, n_trees=args.trees, seed=args.seed, from_clouds=args.from_clouds, params=params, progress=say)
     if not args.quiet:
         for role in modelstore.ROLES:
             print(f"{role}: version {result[role].version}, sha256 {result[role].sha256[:12]}")

@@ -12,7 +12,7 @@ class ModelInfo(BaseModel):
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
-    name: str = Field(description="Role of the model: ground, colour_noise or branches.")
+    name: str = Field(description="Role of the model: ground, colour_noise, branches or branch_context.")
     version: str = Field(description="Model version string, e.g. '1-synth-20'.")
     sha256: str = Field(description="Hash of the model file.")
     source: str = Field(description="Where it came from: 'default' or the path it was loaded from.")

@@ -100,6 +100,12 @@ def classify_with_probability(
         rows, inverse = voxel_rows(xyz, X, voxel)
     else:
         rows, inverse = np.asarray(X), np.arange(len(X))
+    major, probability = predict_rows(model, rows)
+    return major[inverse], probability[inverse]
+
+
+def predict_rows(model, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The forest's call (``predict``) and probability of major wood for every row, in chunks."""
     major = np.zeros(len(rows), dtype=bool)
     probability = np.zeros(len(rows))
     classes = list(model.classes_)
@@ -109,4 +115,4 @@ def classify_with_probability(
         p_minor = proba[:, classes.index(0)] if 0 in classes else np.zeros(len(proba))
         major[start : start + CHUNK] = p_major > p_minor
         probability[start : start + CHUNK] = p_major
-    return major[inverse], probability[inverse]
+    return major, probability
