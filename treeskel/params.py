@@ -373,7 +373,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, competing_min_reach_share=0.5, competing_min_reach=1.0, codominant_min_ratio=0.8, codominant_min_order=2,
         inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
-        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2, crossing_min_convergence=0.03,
+        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2, crossing_min_convergence=0.03, crossing_through_gap=0.3,
         crotch_max_angle_deg=30.0, crotch_min_ratio=0.5, crotch_min_order=1,
         crowded_min_spacing=0.15, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3, crowded_min_order=2,
         hanger_max_elevation_deg=-30.0, hanger_min_length=0.1, hanger_min_order=2,
@@ -385,7 +385,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=20.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, competing_min_reach_share=0.5, competing_min_reach=0.5, codominant_min_ratio=0.75, codominant_min_order=1,
         inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
-        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2, crossing_min_convergence=0.03,
+        crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2, crossing_min_convergence=0.03, crossing_through_gap=0.3,
         crotch_max_angle_deg=35.0, crotch_min_ratio=0.5, crotch_min_order=1,
         crowded_min_spacing=0.2, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3, crowded_min_order=1,
         hanger_max_elevation_deg=-20.0, hanger_min_length=0.1, hanger_min_order=2,
@@ -451,6 +451,7 @@ class PruningParams(BaseModel):
     crossing_path_ratio: float | None = _pf(1, 100, "Crossing: path distance over this multiple of the spatial distance (near in space, far along the tree).")
     crossing_min_order: int | None = _pf(1, 20, "Crossing: the branch removed is at least of this order (2: two rubbing scaffolds are thinned, not removed).")
     crossing_min_convergence: float | None = _pf(0, 1, "Crossing: halfway back along the tree to their common fork, the two branches were at least this much further apart than at the contact, m (0.03: they came together; the arms of a narrow fork, close from the fork on, are the narrow-crotch rule's business; 0 turns the check off). On the pruning seed sets it took 4 false candidates of 157 and no true one.")
+    crossing_through_gap: float | None = _pf(0, 2, "Crossing seen through a contact: a lateral whose tip aims at a piece hanging from another branch at most this far away, the piece going on in the tip's direction, crosses that branch, m (the graph reaches a crossing branch's far part through the contact and splits it there, so the two never look close and far along the tree; 0.3: the split leaves 5-25 cm between the two parts; 0 turns it off).")
     crotch_max_angle_deg: float | None = _pf(0, 90, "Narrow crotch: junction angle under this, deg (included bark, weak unions below ~30-35 deg; Gilman).")
     crotch_min_ratio: float | None = _pf(0, 2, "Narrow crotch: only branches at least this share of the parent (Gilman: under half the parent's diameter a branch forms a collar and is well attached whatever its angle).")
     crotch_min_order: int | None = _pf(1, 20, "Narrow crotch: applied from this order.")

@@ -104,6 +104,40 @@ def test_crossing_fires_on_touching_branches_only():
     assert "crossing" not in fired0
 
 
+def _split_crossing_tree(short=0.15, piece_turn=0.0, piece_length=0.3):
+    """A lateral from scaffold 0 aimed at scaffold 1's axis, ending ``short`` before it, and its far
+    part hanging from scaffold 1 there (as the graph leaves a crossing branch it reached through the
+    contact), turned ``piece_turn`` deg in azimuth from the lateral's line."""
+    def add(b, sc):
+        start, target = b.along(sc[0], 0.9), b.along(sc[1], 1.1)
+        v = b.pos[target] - b.pos[start]
+        el = float(np.degrees(np.arcsin(v[2] / np.linalg.norm(v))))
+        az = float(np.degrees(np.arctan2(v[1], v[0])))
+        lateral = b.branch(start, elevation=el, azimuth=az, length=float(np.linalg.norm(v)) - short, r0=0.012, r1=0.011)
+        piece = b.branch(target, elevation=el, azimuth=az + piece_turn, length=piece_length, r0=0.011, r1=0.01, leading=2)
+        return lateral, piece
+    b, sc = scaffold_tree()
+    lateral, piece = add(b, sc)
+    return b.graph(), lateral, piece
+
+
+def test_a_crossing_split_at_the_contact_is_seen_through_it():
+    g, lateral, piece = _split_crossing_tree()
+    report, fired = _fired(g, "crossing", crossing_through_gap=0)
+    assert "crossing" not in fired  # 15 cm short of the scaffold: never close, and the piece hangs from it
+    report, fired = _fired(g, "crossing")
+    (hit,) = _candidate_on(report, lateral)
+    assert set(lateral) <= set(hit.removed_nodes) and not set(piece) & set(hit.removed_nodes)
+    (rule,) = hit.rules
+    assert rule.rule == "crossing" and rule.measured == pytest.approx(0.15, abs=0.01) and rule.threshold == 0.3
+    assert "in the tip's line" in rule.detail
+    # controls: the piece turns away from the lateral's line, it is too far, it is too short to show a line
+    for g0, _, _ in (_split_crossing_tree(piece_turn=60), _split_crossing_tree(short=0.45), _split_crossing_tree(piece_length=0.05)):
+        assert "crossing" not in _fired(g0, "crossing")[1]
+    assert PruningParams().crossing_through_gap == 0.3
+    assert PruningParams(profile="central_leader").crossing_through_gap == 0.3
+
+
 def test_a_stub_is_no_crossing_partner():
     # a lateral from scaffold 0 whose end passes 5 mm above the tip of a stub on scaffold 1 (15 cm
     # long, 5 cm thick: under min_slenderness diameters, the parent's own wood split off at a fork

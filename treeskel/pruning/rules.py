@@ -195,7 +195,8 @@ def _stub(ctx: Context, sid: int, p: PruningParams, seen: dict[int, bool]) -> bo
 
 
 def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: float = 0.02) -> Hits:
-    """Pairs of branch pieces closer than their radii plus a gap, near in space but far along the tree."""
+    """Pairs of branch pieces closer than their radii plus a gap, near in space but far along the tree;
+    and laterals the graph split where they cross another branch (:func:`crossing_through`)."""
     t = ctx.topo
     child = np.flatnonzero(t.parent >= 0)
     par = t.parent[child]
@@ -261,6 +262,74 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
                   for c, o in sorted((c, o) for o, c in partners.items())]
         ctx.pair_partners[("crossing", victim)] = ranked
         _add(hits, victim, ranked[0])
+    for sid, through in crossing_through(ctx, lats, p).items():
+        hits.setdefault(sid, through)
+    return hits
+
+
+#: A lateral's tip aims at the far piece's base within this angle, and the piece goes on within
+#: ``THROUGH_ALIGN_DEG`` of the tip's direction: a straight branch passing another (a planted or
+#: natural crossing branch bends by a few degrees over the contact, a fork's arms by 20 deg and more).
+THROUGH_AIM_DEG = 35.0
+THROUGH_ALIGN_DEG = 30.0
+#: Directions are taken over this much of the tip's and the piece's axes, m (three or four nodes).
+THROUGH_SPAN = 0.08
+
+
+def _direction_along(t, start: np.ndarray, nodes: list[int], span: float) -> np.ndarray | None:
+    """Unit vector from ``start`` to the point ``span`` along ``nodes`` (None when they reach less far)."""
+    pts = np.vstack([start[None], t.pos[nodes]])
+    run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    if run[-1] < span:
+        return None
+    d = pts[int(np.searchsorted(run, span))] - start
+    n = np.linalg.norm(d)
+    return d / n if n > 1e-9 else None
+
+
+def crossing_through(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    """Crossings the graph split at the contact: a lateral's tip aims at another branch, and a piece
+    hanging from that branch just beyond goes on in the tip's line (the crossing branch's far part,
+    reached through the contact).
+
+    The lateral whose tip it is goes (its far part hangs from the branch it crosses, which stays).
+    """
+    gap = p.crossing_through_gap or 0.0
+    if gap <= 0:
+        return {}
+    t = ctx.topo
+    aim, align = np.cos(np.radians(THROUGH_AIM_DEG)), np.cos(np.radians(THROUGH_ALIGN_DEG))
+    pieces = [s for s in ctx.segments.values() if s.id != 0 and not s.continues_parent and s.junction_node is not None]
+    if not pieces:
+        return {}
+    base = np.array([t.pos[t.index[s.junction_node]] for s in pieces])
+    hits: Hits = {}
+    for sid, lat in sorted(lats.items()):
+        if lat.seg.order < p.crossing_min_order or len(lat.axis_nodes) < 2:
+            continue
+        tip = lat.axis_nodes[-1]
+        back = _direction_along(t, t.pos[tip], lat.axis_nodes[::-1][1:], THROUGH_SPAN)
+        if back is None:
+            continue
+        ahead = base - t.pos[tip]
+        dist = np.linalg.norm(ahead, axis=1)
+        near = np.flatnonzero((dist <= gap) & (dist > 1e-9) & (ahead @ -back >= aim * dist))
+        own = set(ctx.removed(sid))
+        for k in near[np.argsort(dist[near], kind="stable")]:
+            s = pieces[k]
+            host = ctx.axis_start(s.parent_segment)
+            if host == sid or ctx.chain[s.id][0] in own or ctx.axis_start(s.id) == sid:
+                continue
+            d = _direction_along(t, base[k], ctx.axis_nodes(s.id), THROUGH_SPAN)
+            if d is None or d @ -back < align:
+                continue
+            _add(hits, sid, RuleHit(
+                rule="crossing", measured=float(dist[k]), threshold=gap, comparison="<=", unit="m",
+                other_segment=int(s.parent_segment),
+                detail=f"its tip aims at segment {s.parent_segment}, {dist[k] * 100:.0f} cm short of segment {s.id} "
+                f"hanging from it in the tip's line (the far part of the crossing branch)",
+            ))
+            break
     return hits
 
 
