@@ -166,7 +166,8 @@ def skeletonise(
         The input cloud (for its size; labels are per input point).
     pre : Preprocessed
         ``transform``, ``sample_index``, ``inverse``, ``xyz``, ``labels``, ``cylinder``, ``warnings``, ``timings``;
-        optionally ``major_probability`` (the branch forest's, per subsampled point), without which the
+        optionally ``major_probability`` (per subsampled point, of the forest that made the final
+        major/minor call: the context forest where it ran, else the branch forest), without which the
         side-branch confidence stage (``graph.min_side_confidence``) does not run.
     params : PipelineParams, optional
     progress : callable, optional

@@ -226,7 +226,7 @@ def run(
     if bp.context_radii and not call.context_applied and len(tree):
         warnings.append(
             f"branch context not applied: the branch forest is less sure of this cloud (typical confidence "
-            f"{call.typical:.2f}) than of any tree the context model learnt from ({floor:.2f})"
+            f"{call.typical:.3f}) than of any tree the context model learnt from ({floor:.3f})"
         )
     labels[tree[~major]] = L.MINOR
     major_probability = np.ones(len(xyz))

@@ -126,8 +126,9 @@ def training_rows(
         pick = _cap(rng, len(yv), rows_per_tree)
         rows["branches"] = (Xv[pick], yv[pick])
         if with_voxels:
-            centroids, counts, _ = voxel_centroids(xyz[ctx], params.branches.predict_voxel)
-            if params.branches.predict_voxel <= 0:
+            if params.branches.predict_voxel > 0:
+                centroids, counts, _ = voxel_centroids(xyz[ctx], params.branches.predict_voxel)
+            else:
                 centroids, counts = xyz[ctx], np.ones(len(ctx))
             voxels = BranchVoxels(Xv, yv, centroids, counts, pick)
     return (rows, voxels) if with_voxels else rows
@@ -151,9 +152,12 @@ def context_rows(tables: list[BranchVoxels], params: PipelineParams, seed: int, 
     At run time the first forest has never seen the tree it classifies, so its probabilities on a
     training tree must come from a forest that did not learn from that tree: the trees are split in
     two alternating halves, each classified by a forest fitted on the other half's rows. A single tree
-    is split instead into two checkerboards of 0.5 m cells (the halves then never share a cell).
+    is split instead into two checkerboards of 0.5 m cells (the halves then never share a cell). That
+    is a weaker separation (neighbouring cells are the same tree, and the 15 cm features reach across
+    cell borders), so with one labelled cloud the probabilities, and the gate's floor taken from them,
+    come out somewhat surer than at run time.
     """
-    from treeskel.stages.branch_context import context_features, typical_confidence
+    from treeskel.stages.branch_context import context_features, settled, typical_confidence
     from treeskel.stages.branch_context import context_rows as stack
 
     if len(tables) >= 2:
@@ -169,7 +173,7 @@ def context_rows(tables: list[BranchVoxels], params: PipelineParams, seed: int, 
         half = _forest("branches", params, seed, n_jobs).fit(X, y)
         for t, gr, p in zip(tables, groups, proba, strict=True):
             if (gr == g).any():
-                p[gr == g] = half.predict_proba(t.X[gr == g])[:, list(half.classes_).index(1)]
+                p[gr == g] = settled(half.predict_proba(t.X[gr == g])[:, list(half.classes_).index(1)])
     radii = params.branches.context_radii
     X = [stack(t.X[t.pick], p[t.pick], context_features(t.centroids, t.counts, p, radii)[t.pick]) for t, p in zip(tables, proba, strict=True)]
     typical = [typical_confidence(p, t.counts) for t, p in zip(tables, proba, strict=True)]

@@ -93,4 +93,14 @@ def test_the_context_forest_runs_only_on_clouds_like_its_training_trees(models, 
     assert np.array_equal(skipped.labels, first.labels)
     assert np.allclose(skipped.major_probability, first.major_probability, atol=1e-12)
     (why,) = [w for w in skipped.warnings if "branch context" in w]
-    assert "not applied" in why and "(1.01)" in why
+    assert "not applied" in why and "(1.010)" in why
+
+
+def test_a_lawn_without_a_tree_is_preprocessed_without_error(models):
+    # everything the ground filter takes: no wood reaches the branch forests (the pipeline then
+    # says there are no tree points left)
+    rng = np.random.default_rng(4)
+    xy = rng.uniform(-3, 3, (60000, 2))
+    lawn = Cloud(np.c_[xy, 0.004 * rng.standard_normal(60000) + 0.01 * xy[:, 0]])
+    pre = preprocess.run(lawn, SMALL, models)
+    assert pre.labels.shape == (len(pre.xyz),)

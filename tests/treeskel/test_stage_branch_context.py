@@ -109,3 +109,10 @@ def test_radii_are_validated(radii):
         PipelineParams.model_validate({"branches": {"context_radii": radii}})
     assert PipelineParams().branches.context_radii == (0.03, 0.06, 0.12)
     assert PipelineParams.model_validate({"branches": {"context_radii": []}}).branches.context_radii == ()
+
+
+def test_no_wood_at_all_is_an_empty_call_not_a_crash():
+    first = make_forest(BranchClassifierParams(n_estimators=2, max_depth=2)).fit(np.c_[[0.0, 1.0]], [0, 1])
+    for voxel in (0.0, 0.02):
+        call = classify(first, first, np.zeros((0, 1)), np.zeros((0, 3)), voxel, (0.05,))
+        assert call.major.shape == call.probability.shape == (0,) and not call.context_applied

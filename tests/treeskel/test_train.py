@@ -48,6 +48,7 @@ def test_files_metadata_and_roundtrip(trained):
     assert len(ctx.metadata["typical_confidence"]) == 2
     assert ctx.metadata["min_typical_confidence"] == min(ctx.metadata["typical_confidence"])
     assert 0.5 < ctx.metadata["min_typical_confidence"] <= 1
+    assert len(set(ctx.metadata["typical_confidence"])) == 2  # one per training tree, each its own
 
 
 def test_training_is_deterministic(trained, tmp_path):
@@ -146,7 +147,7 @@ def test_cli_if_missing_retrains_outdated(trained, tmp_path):
 
 
 
-def test_models_without_a_context_forest_or_for_other_radii_are_retrained(trained, tmp_path):
+def test_models_without_a_context_forest_or_for_other_radii_are_unusable(trained, tmp_path):
     import argparse
 
     from treeskel.cli.train import _unusable
@@ -164,7 +165,7 @@ def test_models_without_a_context_forest_or_for_other_radii_are_retrained(traine
         modelstore.load(old)
     p = argparse.ArgumentParser()
     train_cli.register(p.add_subparsers())
-    args = p.parse_args(["train", "--out", str(d), "--context-radii", "0.1,0.05"])
+    args = p.parse_args(["train", "--out", str(tmp_path / "new"), "--context-radii", "0.1,0.05"])
     with pytest.raises(ParameterError, match="context-radii"):
         args.func(args)
     assert p.parse_args(["train", "--context-radii", "none"]).context_radii == ()

@@ -299,7 +299,8 @@ def crossing_through(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -
         return {}
     t = ctx.topo
     aim, align = np.cos(np.radians(THROUGH_AIM_DEG)), np.cos(np.radians(THROUGH_ALIGN_DEG))
-    pieces = [s for s in ctx.segments.values() if s.id != 0 and not s.continues_parent and s.junction_node is not None]
+    pieces = [s for s in ctx.segments.values()
+              if s.id != 0 and s.nodes and not s.continues_parent and s.junction_node is not None and s.parent_segment is not None]
     if not pieces:
         return {}
     base = np.array([t.pos[t.index[s.junction_node]] for s in pieces])

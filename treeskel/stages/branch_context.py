@@ -106,6 +106,12 @@ def context_rows(X: np.ndarray, probability: np.ndarray, features: np.ndarray) -
     return np.column_stack([np.asarray(X, np.float32), np.asarray(probability, np.float32)[:, None], features])
 
 
+def settled(probability: np.ndarray) -> np.ndarray:
+    """Probabilities rounded to 12 decimals: a forest's threads add its trees' votes in any order, and
+    the last bits must not decide the context columns (called major over 0.5) or the gate."""
+    return np.round(probability, 12)
+
+
 def typical_confidence(probability: np.ndarray, counts: np.ndarray) -> float:
     """Point-weighted median probability over the voxels the first forest calls major (0 when none).
 
@@ -155,6 +161,8 @@ def classify(first, context, X, xyz, voxel: float, radii, min_typical: float = 0
         Per point: the call and probability of the forest that decided.
     """
     xyz = np.asarray(xyz, float)
+    if len(X) == 0:
+        return BranchCall(np.zeros(0, bool), np.zeros(0), 0.0, False)
     if voxel > 0:
         centroids, counts, inverse = voxel_centroids(xyz, voxel)
         rows, _ = voxel_rows(xyz, X, voxel)
@@ -162,6 +170,7 @@ def classify(first, context, X, xyz, voxel: float, radii, min_typical: float = 0
         centroids, counts, inverse = xyz, np.ones(len(X)), np.arange(len(X))
         rows = np.asarray(X, np.float32)
     major, probability = predict_rows(first, rows)
+    probability = settled(probability)
     typical = typical_confidence(probability, counts)
     applied = bool(len(radii)) and len(rows) > 0 and typical >= min_typical
     if applied:
