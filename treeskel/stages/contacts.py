@@ -47,7 +47,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from treeskel.stages.leading import depth_order
+from treeskel.stages.leading import children_lists, depth_order
 
 #: Length of a tip's last stretch whose direction is its heading, m.
 TIP_SPAN = 0.1
@@ -60,13 +60,6 @@ OPPOSITE_REACH = 0.12
 FACING_OFFSET = 0.04
 #: An opposite branch must run at least this far to have a direction, m.
 MIN_OPPOSITE_LENGTH = 0.08
-
-
-def _children(parent: np.ndarray, reached: np.ndarray) -> list[list[int]]:
-    kids: list[list[int]] = [[] for _ in parent]
-    for v in np.flatnonzero(reached & (parent >= 0)):
-        kids[int(parent[v])].append(int(v))
-    return kids
 
 
 def _arrival(v: int, parent, centres, min_length: float) -> np.ndarray | None:
@@ -224,7 +217,7 @@ def rejoin_contacts(
     parent = parent.copy()
     if max_tip_gap <= 0:
         return parent, 0
-    kids = _children(parent, reached)
+    kids = children_lists(parent, reached)
     cos_dev = np.cos(np.radians(max_deviation_deg))
     leaves = [v for v in range(n_trunk, len(parent)) if reached[v] and parent[v] >= 0 and not kids[v]]
     heading = {v: _heading(v, parent, centres) for v in leaves}

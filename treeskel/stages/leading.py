@@ -63,7 +63,7 @@ def depth_order(parent: np.ndarray, members: np.ndarray) -> np.ndarray:
     roots = members & ((parent < 0) | ~members[np.maximum(parent, 0)])
     depth[roots] = 0
     frontier = np.nonzero(roots)[0]
-    children = _children(parent, members)
+    children = [np.asarray(k, np.int64) for k in children_lists(parent, members)]
     d = 0
     while len(frontier):
         d += 1
@@ -74,12 +74,12 @@ def depth_order(parent: np.ndarray, members: np.ndarray) -> np.ndarray:
     return order[np.lexsort((order, depth[order]))]
 
 
-def _children(parent, members):
-    n = len(parent)
-    kids = [[] for _ in range(n)]
-    for c in np.nonzero(members & (parent >= 0))[0]:
-        kids[parent[c]].append(c)
-    return [np.asarray(k, np.int64) for k in kids]
+def children_lists(parent: np.ndarray, members: np.ndarray) -> list[list[int]]:
+    """Every node's children among ``members`` (bool mask), in index order."""
+    kids: list[list[int]] = [[] for _ in parent]
+    for c in np.flatnonzero(members & (parent >= 0)):
+        kids[int(parent[c])].append(int(c))
+    return kids
 
 
 def find_leading_branches(

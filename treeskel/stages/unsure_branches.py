@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from treeskel.stages.leading import depth_order
+from treeskel.stages.leading import children_lists, depth_order
 
 
 def node_confidence(graph_node: np.ndarray, probability: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -84,9 +84,7 @@ def unsure_branches(
     threshold = min_confidence * typical
     member = reached & (parent >= 0)
     member[member] &= reached[parent[member]]
-    children: list[list[int]] = [[] for _ in range(n)]
-    for v in np.flatnonzero(member):
-        children[parent[v]].append(int(v))
+    children = children_lists(parent, member)
     order = depth_order(parent, reached)
     weight = np.asarray(points, float).copy()
     mass = weight * np.asarray(confidence, float)
