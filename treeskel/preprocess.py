@@ -76,6 +76,13 @@ class Preprocessed:
     counts: dict[str, int] = field(default_factory=dict)
 
 
+def model_feature_names(params: PipelineParams) -> dict[str, tuple[str, ...]]:
+    """The feature names each model role must have been trained on to serve ``params``."""
+    branches = features.feature_names(params.branches.normalise_counts)
+    return {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES, "branches": branches,
+            "branch_context": branches + context_names(params.branches.context_radii)}  # fmt: skip
+
+
 def _check_features(model: StoredModel, names: tuple[str, ...]) -> None:
     if not model.feature_names or tuple(model.feature_names) == tuple(names):
         return
@@ -143,14 +150,9 @@ def run(
         from treeskel.modelstore import load_default
 
         models = load_default()
-    _check_features(models.ground, ground_filter.FEATURE_NAMES)
-    _check_features(models.colour_noise, colour_noise.FEATURE_NAMES)
-    _check_features(models.branches, features.feature_names(params.branches.normalise_counts))
-    if params.branches.context_radii:
-        _check_features(
-            models.branch_context,
-            features.feature_names(params.branches.normalise_counts) + context_names(params.branches.context_radii),
-        )
+    for role, names in model_feature_names(params).items():
+        if role != "branch_context" or params.branches.context_radii:
+            _check_features(getattr(models, role), names)
     if len(cloud) < 3:
         raise PipelineError(f"the cloud has {len(cloud)} points; at least 3 are needed")
     timings: list[tuple[str, float]] = []

@@ -81,7 +81,6 @@ def training_rows(
     """
     from treeskel.stages import branch_classifier, colour_noise, features, ground_filter, outliers
     from treeskel.stages.cylinder import fit_trunk
-    from treeskel.stages.grid import voxel_centroids
     from treeskel.stages.ground import apply_transform, fit_ground
     from treeskel.stages.subsample import subsample
 
@@ -117,7 +116,7 @@ def training_rows(
             xyz[ctx], params.branches.radii, params.branches.feature_grids, cyl,
             normalise_counts=params.branches.normalise_counts,
         )
-        Xv, inverse = branch_classifier.voxel_rows(xyz[ctx], X, params.branches.predict_voxel)
+        Xv, inverse, centroids, counts = branch_classifier.voxel_table(xyz[ctx], X, params.branches.predict_voxel)
         # Target: at least half of the voxel's points are major wood. Voxels of fringe alone, and
         # voxels the fringe outnumbers the wood in, are minor: at run time their points take the
         # voxel's class, and fringe taken for major wood grows false nodes and links between
@@ -126,10 +125,6 @@ def training_rows(
         pick = _cap(rng, len(yv), rows_per_tree)
         rows["branches"] = (Xv[pick], yv[pick])
         if with_voxels:
-            if params.branches.predict_voxel > 0:
-                centroids, counts, _ = voxel_centroids(xyz[ctx], params.branches.predict_voxel)
-            else:
-                centroids, counts = xyz[ctx], np.ones(len(ctx))
             voxels = BranchVoxels(Xv, yv, centroids, counts, pick)
     return (rows, voxels) if with_voxels else rows
 
@@ -145,7 +140,7 @@ class BranchVoxels:
     pick: np.ndarray
 
 
-def context_rows(tables: list[BranchVoxels], params: PipelineParams, seed: int, n_jobs: int):
+def context_training_rows(tables: list[BranchVoxels], params: PipelineParams, seed: int, n_jobs: int):
     """Rows and targets of the context forest, from out-of-fold first-forest probabilities, and each
     tree's :func:`~treeskel.stages.branch_context.typical_confidence` under them.
 
@@ -157,8 +152,8 @@ def context_rows(tables: list[BranchVoxels], params: PipelineParams, seed: int, 
     cell borders), so with one labelled cloud the probabilities, and the gate's floor taken from them,
     come out somewhat surer than at run time.
     """
-    from treeskel.stages.branch_context import context_features, settled, typical_confidence
-    from treeskel.stages.branch_context import context_rows as stack
+    from treeskel.stages.branch_classifier import predict_rows
+    from treeskel.stages.branch_context import context_features, context_rows, settled, typical_confidence
 
     if len(tables) >= 2:
         groups = [np.full(len(t.y), i % 2) for i, t in enumerate(tables)]
@@ -173,9 +168,9 @@ def context_rows(tables: list[BranchVoxels], params: PipelineParams, seed: int, 
         half = _forest("branches", params, seed, n_jobs).fit(X, y)
         for t, gr, p in zip(tables, groups, proba, strict=True):
             if (gr == g).any():
-                p[gr == g] = settled(half.predict_proba(t.X[gr == g])[:, list(half.classes_).index(1)])
+                p[gr == g] = settled(predict_rows(half, t.X[gr == g])[1])
     radii = params.branches.context_radii
-    X = [stack(t.X[t.pick], p[t.pick], context_features(t.centroids, t.counts, p, radii)[t.pick]) for t, p in zip(tables, proba, strict=True)]
+    X = [context_rows(t.X[t.pick], p[t.pick], context_features(t.centroids, t.counts, p, radii)[t.pick]) for t, p in zip(tables, proba, strict=True)]
     typical = [typical_confidence(p, t.counts) for t, p in zip(tables, proba, strict=True)]
     return np.concatenate(X), np.concatenate([t.y[t.pick] for t in tables]), typical
 
@@ -240,8 +235,8 @@ def train(
         Role to :class:`~treeskel.schema.ModelInfo`, plus ``"seconds"``.
     """
     from treeskel.modelstore import FORMAT_VERSION, ROLES, save
-    from treeskel.stages import colour_noise, features, ground_filter
-    from treeskel.stages.branch_context import context_names
+    from treeskel.preprocess import model_feature_names
+    from treeskel.stages import features
 
     params = params or PipelineParams()
     say = progress or (lambda msg: None)
@@ -276,16 +271,14 @@ def train(
         say(f"rows from synthetic tree {s} ({len(cloud)} points)")
     extra: dict[str, dict] = {r: {} for r in ROLES}
     if tables:
-        Xc, yc, typical = context_rows(tables, params, seed, n_jobs)
+        Xc, yc, typical = context_training_rows(tables, params, seed, n_jobs)
         rows["branch_context"] = [(Xc, yc)]
         sources["branch_context"] = sources["branches"]
         # The context forest is trusted only on clouds the first forest is as sure of as of these.
         extra["branch_context"] = {"min_typical_confidence": min(typical), "typical_confidence": typical}
         say(f"out-of-fold branch calls on {len(tables)} trees")
     result: dict = {}
-    names = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
-             "branches": features.feature_names(params.branches.normalise_counts)}  # fmt: skip
-    names["branch_context"] = names["branches"] + context_names(params.branches.context_radii)
+    names = model_feature_names(params)
     for role in ROLES:
         if not rows[role]:
             raise TreeskelError(f"no training rows for the {role} model (no tree had the classes it separates)")

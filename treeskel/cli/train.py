@@ -81,16 +81,13 @@ def _unusable(directory: Path, params=None) -> str | None:
     """Why the models in ``directory`` cannot serve this treeskel, or None when they can."""
     from treeskel.errors import ModelError
     from treeskel.params import PipelineParams
-    from treeskel.stages import colour_noise, features, ground_filter
-    from treeskel.stages.branch_context import context_names
+    from treeskel.preprocess import model_feature_names
 
     try:
         ms = modelstore.load(directory)
     except ModelError as err:
         return str(err)
-    expected = {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES,
-                "branches": features.feature_names(PipelineParams().branches.normalise_counts)}  # fmt: skip
-    expected["branch_context"] = expected["branches"] + context_names((params or PipelineParams()).branches.context_radii)
+    expected = model_feature_names(params or PipelineParams())
     for role in modelstore.ROLES:
         model = getattr(ms, role)
         if tuple(model.feature_names) != tuple(expected[role]):

@@ -58,13 +58,20 @@ def voxel_rows(xyz: np.ndarray, X: np.ndarray, size: float) -> tuple[np.ndarray,
     >>> rows.ravel().tolist(), inv.tolist()
     ([2.0, 5.0], [0, 0, 1])
     """
+    rows, inverse, _, _ = voxel_table(xyz, X, size)
+    return rows, inverse
+
+
+def voxel_table(xyz: np.ndarray, X: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`voxel_rows` with every voxel's centroid and point count (the points themselves and ones
+    for ``size = 0``), from one voxelisation."""
     if size <= 0 or len(X) == 0:
-        return np.asarray(X, dtype=np.float32), np.arange(len(X))
-    _, counts, inverse = voxel_centroids(xyz, size)
+        return np.asarray(X, dtype=np.float32), np.arange(len(X)), xyz, np.ones(len(X))
+    centroids, counts, inverse = voxel_centroids(xyz, size)
     rows = np.empty((len(counts), X.shape[1]), dtype=np.float32)
     for j in range(X.shape[1]):
         rows[:, j] = np.bincount(inverse, weights=X[:, j]) / counts
-    return rows, inverse
+    return rows, inverse, centroids, counts
 
 
 def voxel_targets(inverse: np.ndarray, major: np.ndarray) -> np.ndarray:

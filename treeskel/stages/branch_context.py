@@ -26,7 +26,7 @@ Examples
 >>> import numpy as np
 >>> xyz = np.array([[0.0, 0, 0], [0.02, 0, 0], [1.0, 0, 0]])
 >>> F = context_features(xyz, np.array([1, 3, 1]), np.array([0.2, 0.8, 0.6]), (0.05,))
->>> F.round(2).tolist()
+>>> F.astype(float).round(2).tolist()
 [[0.65, 0.75, 0.8], [0.65, 0.75, 0.8], [0.6, 1.0, 0.6]]
 """
 
@@ -37,8 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from treeskel.stages.branch_classifier import predict_rows, voxel_rows
-from treeskel.stages.grid import voxel_centroids
+from treeskel.stages.branch_classifier import predict_rows, voxel_table
 
 #: Voxels whose neighbourhoods are gathered at once (bounds the memory of the neighbour pairs).
 CHUNK = 20_000
@@ -163,16 +162,11 @@ def classify(first, context, X, xyz, voxel: float, radii, min_typical: float = 0
     xyz = np.asarray(xyz, float)
     if len(X) == 0:
         return BranchCall(np.zeros(0, bool), np.zeros(0), 0.0, False)
-    if voxel > 0:
-        centroids, counts, inverse = voxel_centroids(xyz, voxel)
-        rows, _ = voxel_rows(xyz, X, voxel)
-    else:
-        centroids, counts, inverse = xyz, np.ones(len(X)), np.arange(len(X))
-        rows = np.asarray(X, np.float32)
+    rows, inverse, centroids, counts = voxel_table(xyz, X, voxel)
     major, probability = predict_rows(first, rows)
     probability = settled(probability)
     typical = typical_confidence(probability, counts)
-    applied = bool(len(radii)) and len(rows) > 0 and typical >= min_typical
+    applied = bool(len(radii)) and typical >= min_typical
     if applied:
         around = context_features(centroids, counts, probability, radii)
         major, probability = predict_rows(context, context_rows(rows, probability, around))
