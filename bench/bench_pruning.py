@@ -273,10 +273,12 @@ def table(results: dict[str, dict]) -> None:
 
 
 def parse_seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(x) for x in text.split(",")]
+    """``"2100-2111"``, ``"2100,2105"`` or both: ``"4300-4311,4400-4411"``."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        seeds += list(range(int(a), int(b) + 1)) if b else [int(a)]
+    return seeds
 
 
 def main(argv=None) -> int:

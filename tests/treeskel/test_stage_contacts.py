@@ -276,3 +276,55 @@ def test_the_pipeline_rejoins_a_planted_crossing_branch_and_counts_it():
     assert off.report.counts["n_contacts_rejoined"] == 0
     # the turned piece changes hands: some points move to another leading branch
     assert (on.labels != off.labels).any()
+
+
+def _hung_whole(gap: float = 0.05, beyond: bool = True, parent_goes_on: bool = True):
+    """Trunk 0; branch A along +x to x = 1; a parent P up the y axis to y = 0.6, then along +x (to x = 1, or
+    only to x = 0.5); a crossing branch X growing from P at (0.5, 0.6) down -y crosses A at (0.5, 0). The
+    graph reached all of X's base part through A: it hangs from A's node at x = 0.5 pointing back at P,
+    its end ``gap`` short of P; its part beyond, to y = -0.3, hangs there too."""
+    scene = _Scene()
+    chain = scene.chain
+    a = chain(_line([0.05, 0, 0], [1.0, 0, 0], 20), 0)
+    p_up = chain(_line([0, 0.05, 0], [0, 0.6, 0], 12), 0)
+    p = chain(_line([0.05, 0.6, 0], [1.0 if parent_goes_on else 0.5, 0.6, 0], 20 if parent_goes_on else 10), p_up[-1])
+    at_a = a[9]  # (0.5, 0, 0)
+    x = chain(_line([0.5, 0.05, 0], [0.5, 0.6 - gap, 0], 10), at_a)
+    d = chain(_line([0.5, -0.05, 0], [0.5, -0.3, 0], 6), at_a) if beyond else []
+    at_p = p[9]  # (0.5, 0.6, 0)
+    return *scene.arrays(), dict(a=a, p=p, x=x, d=d, at_p=at_p)
+
+
+def test_a_branch_reached_through_its_contact_all_of_it_hangs_from_its_base():
+    parent, centres, ids = _hung_whole()
+    x, d = ids["x"], ids["d"]
+    linked = (np.array([x[-1]]), np.array([ids["at_p"]]))
+    new, n = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, linked, **KW)
+    assert n == 1
+    assert new[x[-1]] == ids["at_p"]  # the end at P's bark is its base now
+    assert [new[v] for v in x[:-1]] == x[1:]  # the path turned round
+    assert new[d[0]] == x[0]  # the part beyond goes on from the branch's node at the contact
+    assert _is_tree(new, np.ones(len(new), bool))
+
+
+def test_across_a_hole_the_end_heading_for_a_branch_hangs_from_it():
+    parent, centres, ids = _hung_whole(gap=0.12)
+    new, n = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **KW)
+    assert n == 1 and new[ids["x"][-1]] == ids["at_p"]
+    # a hole wider than max_tip_gap: two branches
+    assert rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, **(KW | {"max_tip_gap": 0.1}))[1] == 0
+
+
+def test_without_a_part_beyond_the_contact_the_branch_stays():
+    parent, centres, ids = _hung_whole(beyond=False)
+    linked = (np.array([ids["x"][-1]]), np.array([ids["at_p"]]))
+    new, n = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, linked, **KW)
+    assert n == 0 and np.array_equal(new, parent)
+
+
+def test_an_end_touching_where_another_branch_ends_is_left_to_the_facing_reading():
+    # P ends at (0.5, 0.6): X's end faces the end of a branch, not the bark of one going on
+    parent, centres, ids = _hung_whole(parent_goes_on=False)
+    linked = (np.array([ids["x"][-1]]), np.array([ids["at_p"]]))
+    new, n = rejoin_contacts(parent, np.ones(len(parent), bool), 1, centres, linked, **KW)
+    assert np.array_equal(new[ids["x"]], parent[ids["x"]])

@@ -25,6 +25,19 @@ read once more with it counted: when a branch's tip touches another at a shallow
 branch's part beyond the contact is the child best aligned with the way the touching branch
 arrives, and only counting it finds the contact or its part beyond.
 
+A crossing branch whose base part the shortest paths reached through the contact, all of it, has no
+tip at its base to face: its far end there touches its parent's bark, or ends at a hole in the
+cloud before it. Such a branch hangs at the contact from a junction where its part beyond leaves
+straight backward (at least ``min_opposite_cos``, at least ``BASE_MIN_BEYOND`` nodes, no bigger
+than the branch). When one of its ends, at least ``BASE_MIN_REACH`` from the contact, is linked to
+another branch or heads for one within ``max_tip_gap`` (across a hole), and that branch lies at
+least ``BASE_MIN_PATH`` and ``BASE_PATH_RATIO`` times as far along the tree as in space, its path
+to that end is turned round, the end hung from that branch, and the part beyond from the branch's
+node at the contact. Nodes within ``BASE_MIN_REACH`` of the tip of a branch running at least that
+far from its last fork do not count: an end facing a branch's end is the first reading's to judge
+(a shorter stub, as of the crossing branch's own base, does count). The child that carries the
+junction's own branch on is never such a branch, and a branch turned so is not read again.
+
 Examples
 --------
 A branch 0-1-2-3 from trunk node 0 passes a branch 4-5-9 and was reached through it: its outer
@@ -40,6 +53,20 @@ part 7-8 hangs from 5 pointing back toward 3, and its part beyond, 6, hangs from
 ...                          max_deviation_deg=45, min_opposite_cos=0.8)
 >>> n, new.tolist()
 (1, [-1, 0, 1, 2, 0, 4, 7, 8, 3, 5])
+
+A branch 9-13 growing from a branch 5-8-17 crosses the branch 1-4 at node 2 and was reached
+through it, its part beyond, 14-16, hanging from 2 as well; its end 13 stops at a hole 10 cm short
+of node 8. Afterwards 13 hangs from 8, the path back to 9 is turned round, and 14 hangs from 9:
+
+>>> centres = np.array([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0], [0.3, 0, 0], [0.4, 0, 0],   # trunk, crossed
+...                     [-0.1, 0.2, 0], [0, 0.4, 0], [0.1, 0.6, 0], [0.2, 0.65, 0],       # the parent
+...                     [0.2, 0.1, 0], [0.2, 0.2, 0], [0.2, 0.3, 0], [0.2, 0.4, 0], [0.2, 0.55, 0],
+...                     [0.2, -0.1, 0], [0.2, -0.2, 0], [0.2, -0.3, 0], [0.5, 0.8, 0]], float)
+>>> parent = np.array([-1, 0, 1, 2, 3, 0, 5, 6, 7, 2, 9, 10, 11, 12, 2, 14, 15, 8])
+>>> new, n = rejoin_contacts(parent, np.ones(18, bool), 1, centres, max_tip_gap=0.15,
+...                          max_deviation_deg=45, min_opposite_cos=0.8)
+>>> n, new[9:17].tolist()
+(1, [10, 11, 12, 13, 8, 9, 14, 15])
 """
 
 from __future__ import annotations
@@ -60,6 +87,17 @@ OPPOSITE_REACH = 0.12
 FACING_OFFSET = 0.04
 #: An opposite branch must run at least this far to have a direction, m.
 MIN_OPPOSITE_LENGTH = 0.08
+#: A branch hung at a contact is hung from its own base only from an end at least this far from
+#: the contact (shorter pieces there are as often stubs of the touched branch's fork), m ...
+BASE_MIN_REACH = 0.3
+#: ... when its part beyond the contact has at least this many nodes (one or two are a knob) ...
+BASE_MIN_BEYOND = 3
+#: ... and the branch that end touches lies at least this far along the tree, m, and this many times
+#: as far along it as in space (the crossing rule's test of a branch far along the tree) ...
+BASE_MIN_PATH = 0.5
+BASE_PATH_RATIO = 3.0
+#: ... or, across a hole, that branch lies ahead of the end within this cosine of its heading.
+BASE_AHEAD_COS = 0.7
 
 
 def _arrival(v: int, parent, centres, min_length: float) -> np.ndarray | None:
@@ -176,6 +214,135 @@ def _which_turns(first, second, touching: bool, used: set[int], parent, kids, ce
     return keep, turn, tip, beyond
 
 
+def _ancestors(v: int, parent, centres) -> dict[int, float]:
+    """Node ``v`` and every ancestor of it, with the path length to it from ``v``."""
+    out, acc = {v: 0.0}, 0.0
+    while parent[v] >= 0:
+        acc += float(np.linalg.norm(centres[v] - centres[parent[v]]))
+        v = int(parent[v])
+        out[v] = acc
+    return out
+
+
+def _tree_distance(a: int, up_b: dict[int, float], parent, centres) -> float:
+    """Path length along the tree from ``a`` to the node whose ancestors are ``up_b``."""
+    acc = 0.0
+    while a not in up_b:
+        if parent[a] < 0:
+            return np.inf
+        acc += float(np.linalg.norm(centres[a] - centres[parent[a]]))
+        a = int(parent[a])
+    return acc + up_b[a]
+
+
+def _subtree(c: int, kids) -> list[int]:
+    out, stack = [], [c]
+    while stack:
+        v = stack.pop()
+        out.append(v)
+        stack.extend(kids[v])
+    return out
+
+
+def _run_from_fork(u: int, parent, kids, centres) -> float:
+    """Path length from the nearest fork (or root) above ``u`` down to ``u``."""
+    acc = 0.0
+    while parent[u] >= 0 and len(kids[parent[u]]) < 2:
+        acc += float(np.linalg.norm(centres[u] - centres[parent[u]]))
+        u = int(parent[u])
+    return acc + (float(np.linalg.norm(centres[u] - centres[parent[u]])) if parent[u] >= 0 else 0.0)
+
+
+def _carrier(j: int, parent, kids, centres, weight) -> int:
+    """The child of ``j`` best aligned with the way the tree arrives there (-1: none)."""
+    incoming = _arrival(j, parent, centres, 1e-9)
+    if incoming is None:
+        return -1
+    dirs = [(float(d @ incoming), -w, w) for w in kids[j] if (d := _outward(w, j, kids, centres, weight)) is not None]
+    return max(dirs)[2] if dirs else -1
+
+
+def _own_base(c: int, sub: set[int], beyond_part: set[int], parent, kids, centres, reached, height, neighbours,
+              nodes: cKDTree, max_gap: float) -> tuple[int, int] | None:
+    """(end, node it touches) of the branch from ``c`` hung at a contact, or None (module docstring)."""
+    best = None
+    for v in sorted(v for v in sub if not kids[v]):
+        up = _ancestors(v, parent, centres)
+        reach = up[c] - up[v]
+        if reach < BASE_MIN_REACH:
+            continue
+        touching = set(neighbours.get(v, ()))
+        heading = _heading(v, parent, centres)
+        if heading is not None:
+            for u in nodes.query_ball_point(centres[v], max_gap):
+                step = centres[u] - centres[v]
+                if float(step @ heading) >= BASE_AHEAD_COS * float(np.linalg.norm(step)):
+                    touching.add(int(u))
+        for u in sorted(touching):
+            if u in sub or u in beyond_part or not reached[u]:
+                continue
+            if height[u] < BASE_MIN_REACH and _run_from_fork(u, parent, kids, centres) + height[u] >= BASE_MIN_REACH:
+                continue  # the end of a branch facing this one is the first reading's to judge
+            gap = float(np.linalg.norm(centres[u] - centres[v]))
+            path = _tree_distance(u, up, parent, centres)
+            if path >= BASE_MIN_PATH and path >= BASE_PATH_RATIO * gap:
+                key = (reach, -gap, -v, -u)
+                if best is None or key > best[0]:
+                    best = (key, v, u)
+    return None if best is None else (best[1], best[2])
+
+
+def _hang_from_own_base(parent, reached, kids, n_trunk: int, centres, neighbours, nodes: cKDTree,
+                        max_gap: float, min_cos: float) -> int:
+    """Branches reached only through a contact, hung from their own base (module docstring); in place."""
+    weight = _subtree_size(parent, reached)
+    height = np.zeros(len(parent))  # longest path down from each node
+    for v in depth_order(parent, reached)[::-1]:
+        if parent[v] >= 0:
+            height[parent[v]] = max(height[parent[v]], height[v] + float(np.linalg.norm(centres[v] - centres[parent[v]])))
+    used: set[int] = set()
+    n = 0
+    for j in range(n_trunk, len(parent)):
+        if not reached[j] or len(kids[j]) < 2 or j in used:
+            continue
+        carrier = _carrier(j, parent, kids, centres, weight)
+        for c in sorted(kids[j]):
+            if c == carrier or c in used or j in used or parent[c] != j:
+                continue
+            beyond = -1
+            for skip_carrier in (True, False):
+                _, beyond = _opposite([c], j, parent, kids, centres, weight, nodes, n_trunk, int(weight[c]), min_cos,
+                                      skip_carrier)
+                if beyond >= 0:
+                    break
+            if beyond < 0 or weight[beyond] < BASE_MIN_BEYOND or beyond in used:
+                continue
+            sub = set(_subtree(c, kids))
+            if sub & used or beyond in sub:
+                continue
+            found = _own_base(c, sub, set(_subtree(beyond, kids)), parent, kids, centres, reached, height, neighbours,
+                              nodes, max_gap)
+            if found is None:
+                continue
+            end, base = found
+            path = [end]
+            while path[-1] != c:
+                path.append(int(parent[path[-1]]))
+            kids[j].remove(c)
+            for up, down in zip(path[1:], path[:-1], strict=False):
+                kids[up].remove(down)
+                kids[down].append(up)
+                parent[up] = down
+            parent[end] = base
+            kids[base].append(end)
+            kids[int(parent[beyond])].remove(beyond)
+            parent[beyond] = c
+            kids[c].append(beyond)
+            used |= sub | set(_subtree(base, kids)) | {j}
+            n += 1
+    return n
+
+
 def rejoin_contacts(
     parent: np.ndarray,
     reached: np.ndarray,
@@ -218,12 +385,26 @@ def rejoin_contacts(
     if max_tip_gap <= 0:
         return parent, 0
     kids = children_lists(parent, reached)
-    cos_dev = np.cos(np.radians(max_deviation_deg))
+    nodes = cKDTree(centres)
+    n = _rejoin_facing(parent, reached, kids, n_trunk, centres, linked, nodes, max_tip_gap,
+                       np.cos(np.radians(max_deviation_deg)), min_opposite_cos)
+    neighbours: dict[int, list[int]] = {}
+    if linked is not None:
+        for x, y in zip(np.asarray(linked[0]).tolist(), np.asarray(linked[1]).tolist(), strict=True):
+            neighbours.setdefault(x, []).append(y)
+            neighbours.setdefault(y, []).append(x)
+    n += _hang_from_own_base(parent, reached, kids, n_trunk, centres, neighbours, nodes, max_tip_gap, min_opposite_cos)
+    return parent, n
+
+
+def _rejoin_facing(parent, reached, kids, n_trunk: int, centres, linked, nodes: cKDTree, max_tip_gap: float,
+                   cos_dev: float, min_opposite_cos: float) -> int:
+    """Split branches whose two pieces' tips face each other, hung back from their base; in place."""
     leaves = [v for v in range(n_trunk, len(parent)) if reached[v] and parent[v] >= 0 and not kids[v]]
     heading = {v: _heading(v, parent, centres) for v in leaves}
     leaves = [v for v in leaves if heading[v] is not None]
     if len(leaves) < 2:
-        return parent, 0
+        return 0
     tips = cKDTree(centres[leaves])
     is_leaf = np.zeros(len(parent), bool)
     is_leaf[leaves] = True
@@ -241,9 +422,8 @@ def rejoin_contacts(
         if float(-(heading[a] @ heading[c])) >= cos_dev and offset <= FACING_OFFSET:
             pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c, (min(a, c), max(a, c)) in link))
     if not pairs:
-        return parent, 0
+        return 0
     weight = _subtree_size(parent, reached)
-    nodes = cKDTree(centres)
     used: set[int] = set()  # nodes a rejoin has placed: later pairs leave them be
     n = 0
     for _, a, c, touching in sorted(pairs):
@@ -279,4 +459,4 @@ def rejoin_contacts(
         used.update(turn)
         used.update((keep, beyond) if beyond >= 0 else (keep,))
         n += 1
-    return parent, n
+    return n
