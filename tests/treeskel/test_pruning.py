@@ -158,12 +158,12 @@ def test_a_stub_is_no_crossing_partner():
     assert "crossing" in fired and len(_candidate_on(report, added)) == 1
 
 
-def _hanger_beside(azimuth: float, length: float, r0: float = 0.013, r1: float = 0.01):
+def _hanger_beside(azimuth: float, length: float, r0: float = 0.013, r1: float = 0.01, elevation: float = 40):
     """``_tree_with`` growth: a hanger 1.5 m out on scaffold 0 and, from the same node, a branch
-    rising at 40 deg toward ``azimuth``; returns the hanger's nodes."""
+    rising at ``elevation`` deg toward ``azimuth``; returns the hanger's nodes."""
     def add(b, sc):
         j = b.along(sc[0], 1.5)
-        b.branch(j, elevation=40, azimuth=azimuth, length=length, r0=r0, r1=r1)
+        b.branch(j, elevation=elevation, azimuth=azimuth, length=length, r0=r0, r1=r1)
         return b.branch(j, elevation=-40, azimuth=20, length=0.7, r0=0.013, r1=0.01)
     return add
 
@@ -175,9 +175,11 @@ def test_laterals_running_straight_through_a_fork_are_not_judged():
     report = find_candidates(g, PruningParams(rules=("hanger", "inward")))
     assert not _candidate_on(report, added)
     assert any("straight on through" in w for w in report.warnings)
-    # the same hanger beside a lateral leaving the spot at a fork's usual angles is judged, and so
-    # is the hanger with a 6 cm knob opposite it: too short to have a direction
-    for beside in (_hanger_beside(azimuth=110, length=0.6), _hanger_beside(azimuth=200, length=0.06, r0=0.01, r1=0.008)):
+    # the same hanger beside a lateral leaving the spot at a fork's usual angles is judged, so is one
+    # with a side branch leaving 30 deg off straight opposite (cosine 0.87: side branches on either
+    # side of a scaffold), and so is the hanger with a 6 cm knob opposite it: too short for a direction
+    for beside in (_hanger_beside(azimuth=110, length=0.6), _hanger_beside(azimuth=200, length=0.6, elevation=10),
+                   _hanger_beside(azimuth=200, length=0.06, r0=0.01, r1=0.008)):
         g, added = _tree_with(beside)
         report = find_candidates(g, PruningParams(rules=("hanger",)))
         assert [h.rule for c in _candidate_on(report, added) for h in c.rules] == ["hanger"]

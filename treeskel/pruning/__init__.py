@@ -23,8 +23,10 @@ DOWNWARD_PARENT_DEG = -15.0
 #: most about as thick as its parent; fitted radii at forks allow some slack).
 MAX_PLAUSIBLE_RATIO = 1.3
 #: Laterals with another leaving the same spot of their parent at least this close to straight
-#: opposite (cosine; about 40 deg off a straight line) are not judged: see :func:`_not_judged`.
-THROUGH_MIN_COS = 0.75
+#: opposite (cosine; about 25 deg off a straight line) are not judged: see :func:`_not_judged`.
+#: (0.75 left 10 planted defects unjudged on 168 pruning trees looked at, beside natural side
+#: branches leaving opposite them, and kept out no false candidate more than 0.9 does.)
+THROUGH_MIN_COS = 0.9
 #: Laterals leaving their parent's line by at most this, deg, while the child carrying it on leaves it
 #: by more than ``CARRIER_TURN_DEG`` (the geometry's default continuation angle: a child turning
 #: further carries the parent on only as its one long child) are not judged: see :func:`_not_judged`.
