@@ -104,6 +104,34 @@ def test_crossing_fires_on_touching_branches_only():
     assert "crossing" not in fired0
 
 
+def _strand_tree(offset: float):
+    """A lateral from scaffold 0 whose last 30 cm, reached across a hole (one long edge), run along
+    scaffold 1 ``offset`` above its axis; returns (graph, the lateral's node ids)."""
+    def add(b, sc):
+        base = b.along(sc[0], 0.9)
+        out = b.branch(base, elevation=20, azimuth=60, length=0.4, r0=0.014, r1=0.013)
+        a, z = b.pos[b.along(sc[1], 1.0)], b.pos[b.along(sc[1], 1.3)]
+        prev = out[-1]
+        for f in np.linspace(0, 1, 7):
+            prev = b._add(a + f * (z - a) + [0, 0, offset], "branch", 0.012, 1, prev)
+            out.append(prev)
+        return out
+    return _tree_with(add)
+
+
+def test_a_branch_whose_axis_runs_inside_another_is_no_crossing():
+    # the strand's axis inside the scaffold's wood: in a graph that is the scaffold's own wood split
+    # off, not a branch rubbing it; 5 mm clear of its bark it is a crossing
+    b, sc = scaffold_tree(n=3)
+    r = b.nodes[b.along(sc[1], 1.0)].radius
+    g, added = _strand_tree(0.5 * r)
+    _, fired = _fired(g, "crossing", crossing_min_convergence=0, crossing_through_gap=0)
+    assert "crossing" not in fired
+    g, added = _strand_tree(r + 0.012 + 0.005)
+    report, fired = _fired(g, "crossing", crossing_min_convergence=0, crossing_through_gap=0)
+    assert "crossing" in fired and _candidate_on(report, added)
+
+
 def _split_crossing_tree(short=0.15, piece_turn=0.0, piece_length=0.3):
     """A lateral from scaffold 0 aimed at scaffold 1's axis, ending ``short`` before it, and its far
     part hanging from scaffold 1 there (as the graph leaves a crossing branch it reached through the

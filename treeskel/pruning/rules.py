@@ -222,6 +222,16 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
     dist = np.linalg.norm(pts[i] - pts[j], axis=1)
     clear = dist - rad[i] - rad[j]
     close = clear < p.crossing_gap
+    inside = dist < np.maximum(rad[i], rad[j])
+    if inside.any():
+        # A stretch of one branch whose axis lies inside another's wood is that wood, split off in
+        # the graph (a strand of a thick limb), not a branch passing it: none of its pairs with that
+        # branch count.
+        axis = np.array([ctx.axis_start(int(ctx.seg_of[c])) for c in child])
+        ai, aj = axis[edge[i]], axis[edge[j]]
+        wood = {*zip(i[inside].tolist(), aj[inside].tolist(), strict=True), *zip(j[inside].tolist(), ai[inside].tolist(), strict=True)}
+        close &= np.array([(a, y) not in wood and (b, x) not in wood
+                           for a, b, x, y in zip(i.tolist(), j.tolist(), ai.tolist(), aj.tolist(), strict=True)], dtype=bool)
     i, j, dist, clear = i[close], j[close], dist[close], clear[close]
     if len(i) == 0:
         return {}
