@@ -214,6 +214,25 @@ def _which_turns(first, second, touching: bool, used: set[int], parent, kids, ce
     return keep, turn, tip, beyond
 
 
+def _hang(v: int, new_parent: int, parent, kids) -> None:
+    """Node ``v`` (with its subtree) moved to hang from ``new_parent``; in place."""
+    kids[int(parent[v])].remove(v)
+    parent[v] = new_parent
+    kids[new_parent].append(v)
+
+
+def _turn_round(path: list[int], new_parent: int, parent, kids) -> None:
+    """Reverse a chain (``path``: its far end first, the node hanging from the tree last): the far end
+    hangs from ``new_parent``, each node from the one that was its child; in place."""
+    kids[int(parent[path[-1]])].remove(path[-1])
+    for up, down in zip(path[1:], path[:-1], strict=False):
+        kids[up].remove(down)
+        kids[down].append(up)
+        parent[up] = down
+    parent[path[0]] = new_parent
+    kids[new_parent].append(path[0])
+
+
 def _ancestors(v: int, parent, centres) -> dict[int, float]:
     """Node ``v`` and every ancestor of it, with the path length to it from ``v``."""
     out, acc = {v: 0.0}, 0.0
@@ -328,16 +347,8 @@ def _hang_from_own_base(parent, reached, kids, n_trunk: int, centres, neighbours
             path = [end]
             while path[-1] != c:
                 path.append(int(parent[path[-1]]))
-            kids[j].remove(c)
-            for up, down in zip(path[1:], path[:-1], strict=False):
-                kids[up].remove(down)
-                kids[down].append(up)
-                parent[up] = down
-            parent[end] = base
-            kids[base].append(end)
-            kids[int(parent[beyond])].remove(beyond)
-            parent[beyond] = c
-            kids[c].append(beyond)
+            _turn_round(path, base, parent, kids)
+            _hang(beyond, c, parent, kids)
             used |= sub | set(_subtree(base, kids)) | {j}
             n += 1
     return n
@@ -441,21 +452,12 @@ def _rejoin_facing(parent, reached, kids, n_trunk: int, centres, linked, nodes: 
         if choice is None:
             continue
         keep, turn, tip, beyond = choice
-        # Reverse the chain: its tip hangs from the kept tip, each node from the one that was its child.
-        kids[int(parent[turn[-1]])].remove(turn[-1])
-        for up, down in zip(turn[1:], turn[:-1], strict=False):
-            kids[down].append(up)
-            kids[up].remove(down)
-            parent[up] = down
-        parent[tip] = keep
-        kids[keep].append(tip)
+        _turn_round(turn, keep, parent, kids)
         # The branch leaving the contact straight on is the crossing branch's part beyond what it
         # touches: it hangs from the branch's new end there.
         end = turn[-1]
         if beyond >= 0 and not _is_ancestor(beyond, end, parent):
-            kids[int(parent[beyond])].remove(beyond)
-            parent[beyond] = end
-            kids[end].append(beyond)
+            _hang(beyond, end, parent, kids)
         used.update(turn)
         used.update((keep, beyond) if beyond >= 0 else (keep,))
         n += 1
