@@ -119,8 +119,8 @@ def _strand_tree(offset: float):
     return _tree_with(add)
 
 
-def test_a_branch_whose_axis_runs_inside_another_is_no_crossing():
-    # the strand's axis inside the scaffold's wood: in a graph that is the scaffold's own wood split
+def test_a_branch_lying_inside_another_is_no_crossing():
+    # the strand wholly inside the scaffold's wood: in a graph that is the scaffold's own wood split
     # off, not a branch rubbing it; 5 mm clear of its bark it is a crossing
     b, sc = scaffold_tree(n=3)
     r = b.nodes[b.along(sc[1], 1.0)].radius

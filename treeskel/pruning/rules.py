@@ -222,11 +222,11 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
     dist = np.linalg.norm(pts[i] - pts[j], axis=1)
     clear = dist - rad[i] - rad[j]
     close = clear < p.crossing_gap
-    inside = dist < np.maximum(rad[i], rad[j])
+    inside = dist + np.minimum(rad[i], rad[j]) <= np.maximum(rad[i], rad[j])
     if inside.any():
-        # A stretch of one branch whose axis lies inside another's wood is that wood, split off in
-        # the graph (a strand of a thick limb), not a branch passing it: none of its pairs with that
-        # branch count.
+        # A stretch of one branch lying wholly inside another's wood is that wood, split off in the
+        # graph (a strand of a thick limb), not a branch passing it: none of its pairs with that
+        # branch count. (Nodes at a real contact may nearly coincide; their bark still sticks out.)
         axis = np.array([ctx.axis_start(int(ctx.seg_of[c])) for c in child])
         ai, aj = axis[edge[i]], axis[edge[j]]
         wood = {*zip(i[inside].tolist(), aj[inside].tolist(), strict=True), *zip(j[inside].tolist(), ai[inside].tolist(), strict=True)}
