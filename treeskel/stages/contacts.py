@@ -144,6 +144,17 @@ def _subtree_size(parent: np.ndarray, reached: np.ndarray) -> np.ndarray:
     return size
 
 
+def _carrier(j: int, parent, kids, centres, weight, dirs: dict | None = None) -> int:
+    """The child of ``j`` best aligned with the way the tree arrives there (-1: none); ``dirs``, the
+    children's :func:`_outward` directions, when the caller has them."""
+    incoming = _arrival(j, parent, centres, 1e-9)
+    if incoming is None:
+        return -1
+    if dirs is None:
+        dirs = {w: _outward(w, j, kids, centres, weight) for w in kids[j]}
+    return max((w for w in kids[j] if dirs[w] is not None), key=lambda w: (float(dirs[w] @ incoming), -w), default=-1)
+
+
 def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tree: cKDTree,
               n_trunk: int, max_weight: int, min_cos: float, skip_carrier: bool = True) -> tuple[float, int]:
     """Largest cosine between the piece's outward direction and the reverse of another branch leaving a
@@ -163,10 +174,8 @@ def _opposite(chain: list[int], junction: int, parent, kids, centres, weight, tr
             continue  # scaffolds leave the trunk on opposite sides as a rule
         # The child that carries the parent on is not a branch leaving it: an inward branch leaves
         # its scaffold backward against the scaffold's own continuation.
-        incoming = _arrival(j, parent, centres, 1e-9) if skip_carrier else None
         dirs = {w: _outward(w, j, kids, centres, weight) for w in kids[j]}
-        carries = max((w for w in kids[j] if dirs[w] is not None), key=lambda w: (float(dirs[w] @ incoming), -w),
-                      default=-1) if incoming is not None else -1
+        carries = _carrier(j, parent, kids, centres, weight, dirs) if skip_carrier else -1
         for w in kids[j]:
             if w in mine or w < n_trunk or w == carries or dirs[w] is None:
                 continue
@@ -270,15 +279,6 @@ def _run_from_fork(u: int, parent, kids, centres) -> float:
         acc += float(np.linalg.norm(centres[u] - centres[parent[u]]))
         u = int(parent[u])
     return acc + (float(np.linalg.norm(centres[u] - centres[parent[u]])) if parent[u] >= 0 else 0.0)
-
-
-def _carrier(j: int, parent, kids, centres, weight) -> int:
-    """The child of ``j`` best aligned with the way the tree arrives there (-1: none)."""
-    incoming = _arrival(j, parent, centres, 1e-9)
-    if incoming is None:
-        return -1
-    dirs = [(float(d @ incoming), -w, w) for w in kids[j] if (d := _outward(w, j, kids, centres, weight)) is not None]
-    return max(dirs)[2] if dirs else -1
 
 
 def _own_base(c: int, sub: set[int], beyond_part: set[int], parent, kids, centres, reached, height, neighbours,
