@@ -350,9 +350,10 @@ class GeometryParams(BaseModel):
         45.0, ge=0, le=180, description="A fork's child deviating more than this from its parent never carries the parent's axis on."
     )
     crown_base_length: float = Field(
-        0.25, ge=0, le=3,
-        description="Forks this close to the stem top, along the tree, still start leading branches (order 1), m: "
-        "where a stem ends in a co-dominant fork the trunk slices often stop a little below it.",
+        0.5, ge=0, le=3,
+        description="Forks this close to the stem, along the tree, still start leading branches (order 1), m: "
+        "a meadow tree's scaffolds leave the top 30-50 cm of its stem, and the trunk slices often stop a "
+        "little below the top (on the synthetic trees 0.1 m or more on one in ten, up to 0.5 m).",
     )
     into_crown_angle_deg: float = Field(
         120.0, ge=90, le=180, description="Radial angle from which a segment counts as pointing into the crown (30 deg past sideways)."
@@ -374,7 +375,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
         min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, min_support=0.4, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=10.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, competing_min_reach_share=0.5, competing_min_reach=1.0, codominant_min_ratio=0.8, codominant_min_order=2,
-        inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
+        inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0, inward_min_approach=0.1,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2, crossing_min_convergence=0.03, crossing_through_gap=0.3,
         crotch_max_angle_deg=30.0, crotch_min_ratio=0.5, crotch_min_order=1,
         crowded_min_spacing=0.15, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3, crowded_min_order=2,
@@ -386,7 +387,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
         min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, min_support=0.4, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
         sprout_min_elevation_deg=75.0, sprout_min_rise_deg=10.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, competing_min_reach_share=0.5, competing_min_reach=0.5, codominant_min_ratio=0.75, codominant_min_order=1,
-        inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0,
+        inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0, inward_min_approach=0.1,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2, crossing_min_convergence=0.03, crossing_through_gap=0.3,
         crotch_max_angle_deg=35.0, crotch_min_ratio=0.5, crotch_min_order=1,
         crowded_min_spacing=0.2, crowded_max_azimuth_diff_deg=60.0, crowded_min_ratio=0.3, crowded_min_order=1,
@@ -442,12 +443,13 @@ class PruningParams(BaseModel):
     competing_min_order: int | None = _pf(1, 20, "Competing: applied from this order (meadow trees keep thick scaffolds on the stem: 2; central leader: 1).")
     competing_min_reach_share: float | None = _pf(0, 10, "Competing and co-dominant: the branch reaches at least this share as far as the one carrying its parent on, or, at a fork where no arm carries it on, as the arm reaching furthest (a rival for the lead, not a stub beside it).")
     competing_min_reach: float | None = _pf(0, 20, "Competing and co-dominant: only branches reaching at least this far beyond their fork, m (structural wood that could take over the lead: 1 m on a meadow tree, 0.5 m on a spindle; a fork of two short shoots in the outer crown is fruit wood, and at their thin tips the measured diameter ratio is mostly noise).")
-    codominant_min_ratio: float | None = _pf(0, 2, "Co-dominant fork: a side child at least this share of the continuing child's diameter (neither dominates).")
+    codominant_min_ratio: float | None = _pf(0, 2, "Co-dominant fork: a side child at least this share of the continuing child's diameter (neither dominates); only side children of at least competing_min_ratio of their parent's diameter qualify.")
     codominant_min_order: int | None = _pf(1, 20, "Co-dominant fork: applied from this order.")
     inward_min_radial_angle_deg: float | None = _pf(90, 180, "Inward: radial angle at least this, deg (180 points straight at the trunk; 135 tolerates branches along the crown surface).")
     inward_min_length: float | None = _pf(0, 10, "Inward: only branches at least this long, m (shorter major pieces are fork artefacts; fruit spurs are not in the skeleton).")
     inward_max_parent_elevation_deg: float | None = _pf(-90, 90, "Inward: only off parents no steeper than this, deg (within 15 deg of vertical a parent is an upright leader, and its branches grow away from it whatever their heading).")
     inward_min_order: int | None = _pf(1, 20, "Inward: applied from this order (scaffolds start at the axis).")
+    inward_min_approach: float | None = _pf(0, 5, "Inward: only branches coming at least this much closer to the trunk axis over their first metre, horizontally, m (0.1: near the axis a heading toward it says little, as the axis is extrapolated from the stem up into the crown, and a branch passing it grows outward on its other side; on the 96 pruning trees looked at, the 6 false inward candidates off a leader 11-28 cm from the axis came at most 7 cm closer, every true one at least 19 cm).")
     crossing_gap: float | None = _pf(0, 1, "Crossing: centre lines closer than the two radii plus this gap, m (touching within a season or two of growth and wind sway).")
     crossing_min_path: float | None = _pf(0, 20, "Crossing: only pairs at least this far apart along the tree, m (neighbours at a fork are not crossing).")
     crossing_path_ratio: float | None = _pf(1, 100, "Crossing: path distance over this multiple of the spatial distance (near in space, far along the tree).")

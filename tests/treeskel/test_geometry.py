@@ -185,3 +185,22 @@ def test_support_is_points_per_metre_of_axis_and_of_diameter_and_typical_is_thei
     # chains under min_length and chains without points are left out of the median
     assert typical_support([[1, 2], [3], [4]], points, edge, radius, min_length=0.15) == pytest.approx(10_000)
     assert typical_support([[4], [3]], points, edge, radius, min_length=0.15) == 0.0
+
+
+def test_forks_at_the_crown_base_start_leading_branches():
+    # the stem goes on as a leader past where the trunk slices stopped; a scaffold leaving it 0.3 m up
+    # is a leading branch of its own (order 1), one 0.8 m up a side branch of the leader (order 2)
+    b = TreeBuilder()
+    t = b.trunk(height=1.6, radius=0.12)
+    leader = b.branch(t[-1], elevation=85, azimuth=0, length=2.0, r0=0.08, r1=0.03)
+    low = b.branch(b.along(leader, 0.3), elevation=40, azimuth=90, length=1.5, r0=0.05, r1=0.02)
+    high = b.branch(b.along(leader, 0.8), elevation=40, azimuth=200, length=1.2, r0=0.04, r1=0.02)
+
+    def orders(params=None):
+        g = describe(b.graph(), params)
+        by_first = {seg.nodes[0]: seg for seg in g.segments}
+        return by_first[low[0]].order, by_first[high[0]].order
+
+    assert orders() == (1, 2)
+    assert orders(GeometryParams(crown_base_length=0.0)) == (2, 2)
+    assert orders(GeometryParams(crown_base_length=1.0)) == (1, 1)

@@ -571,3 +571,79 @@ def test_narrow_fork_cut_follows_the_branch_path():
     on_path = ctx.topo.path_point(lat.junction, lat.axis_nodes, ctx._exit_distance(lat, 0.03))
     assert np.linalg.norm(cut - on_path) < 1e-3
     assert np.linalg.norm(ctx._virtual_cut(lat, 0.03)[0] - on_path) > 5e-3  # what the line would have given
+
+
+def _thick_at_the_fork(b, sc):
+    """The competing case's thin control, with its first two nodes as thick as the scaffold (a junction
+    node placed short of the fork hangs the parent's own wood on the branch)."""
+    ids = CASES["competing"][1](b, sc)
+    for i in ids[:2]:
+        b.nodes[i] = b.nodes[i].model_copy(update={"radius": 0.04})
+    return ids
+
+
+def test_the_base_diameter_is_read_on_the_branchs_own_wood():
+    from treeskel.pruning.context import Context
+
+    g, added = _tree_with(_thick_at_the_fork)
+    ctx = Context(g)
+    lat = ctx.lateral(int(ctx.seg_of[ctx.topo.index[added[0]]]))
+    assert lat.ratio == pytest.approx(0.013 / ctx.parent_radius(lat), abs=0.03)
+    _, fired = _fired(g)
+    assert not {"competing", "codominant"} & fired
+    # the branch really that thick is still both
+    g, _ = _tree_with(CASES["codominant"][0])
+    assert {"competing", "codominant"} <= _fired(g)[1]
+
+
+def test_a_narrow_fork_cut_moves_back_to_where_the_arms_part():
+    # a lateral leaving its scaffold at 17 deg; the graph forks where the two arms' bark is a node's
+    # size (3 cm) apart, 30 cm up the scaffold, and the scaffold's nodes before that hold both arms
+    # (their centres lie between the axes), as on the synthetic trees' narrow forks, whose cuts fell
+    # 15-19 cm out. The cut goes back to 3 cm past where the branch's axis leaves the scaffold's bark.
+    from treeskel.pruning.context import Context
+
+    b, sc = scaffold_tree()
+    fork = b.along(sc[0], 1.0)
+    r_parent, r_branch, angle = b.nodes[fork].radius, 0.025, np.radians(17.0)
+    axis, d = unit_direction(30, 0), unit_direction(47, 0)
+    side = (d - (d @ axis) * axis) / np.linalg.norm(d - (d @ axis) * axis)
+    parting = (r_parent + r_branch + 0.03) / np.sin(angle)
+    junction = b.along(sc[0], 1.0 + parting * np.cos(angle))
+    for i in sc[0]:
+        s = (b.pos[i] - b.pos[fork]) @ axis
+        if 0 < s <= (b.pos[junction] - b.pos[fork]) @ axis:
+            b.pos[i] = b.pos[i] + 0.5 * s * np.tan(angle) * side
+            b.nodes[i] = b.nodes[i].model_copy(update={"xyz": tuple(b.pos[i])})
+    prev, lateral = junction, []
+    for s in np.arange(parting + 0.02, parting + 0.9, 0.05):
+        prev = b._add(b.pos[fork] + s * d, "branch", r_branch - 0.005 * s, 1, prev)
+        lateral.append(prev)
+    ctx = Context(b.graph())
+    lat = ctx.lateral(int(ctx.seg_of[ctx.topo.index[lateral[0]]]))
+    assert not lat.seg.continues_parent and lat.junction_angle < 45
+    truth = b.pos[fork] + (r_parent / np.sin(angle) + 0.03) * d
+    cut, direction, _ = ctx.cut(lat, 0.03)
+    assert np.linalg.norm(cut - truth) < 0.06
+    assert direction @ d > 0.99
+    on_path = ctx.topo.path_point(lat.junction, lat.axis_nodes, ctx._exit_distance(lat, 0.03))
+    assert np.linalg.norm(on_path - truth) > 0.15  # where the branch's path from the junction puts it
+
+
+def test_inward_needs_the_branch_to_come_closer_to_the_axis():
+    # from a leader leaning 18 deg off vertical, 19 cm off the trunk axis, a branch heading 140 deg off
+    # the outward direction: it passes 12 cm beside the axis (7 cm closer than its base) and grows
+    # outward on the other side; the same heading from a scaffold 1.2 m out is an inward branch
+    b = TreeBuilder()
+    t = b.trunk(height=1.6, radius=0.12)
+    leader = b.branch(t[-1], elevation=72, azimuth=0, length=2.5, r0=0.07, r1=0.03, leading=1)
+    b.branch(t[-3], elevation=30, azimuth=180, length=2.0, r0=0.05, r1=0.02, leading=2)
+    side = b.branch(b.along(leader, 0.6), elevation=20, azimuth=140, length=0.8, r0=0.013, r1=0.01, leading=1)
+    g = b.graph()
+    report, fired = _fired(g, "inward")
+    assert "inward" not in fired
+    report, fired = _fired(g, "inward", inward_min_approach=0.0)
+    assert len(_candidate_on(report, side)) == 1
+    g, added = _tree_with(lambda b, sc: b.branch(b.along(sc[0], 1.4), elevation=10, azimuth=140, length=0.8,
+                                                 r0=0.013, r1=0.01))
+    assert len(_candidate_on(_fired(g, "inward")[0], added)) == 1

@@ -28,10 +28,21 @@ PARENT_SPAN = 0.2
 #: A branch's base diameter is taken this far past where it leaves the parent's bark, m (as
 #: callipers would be put on it, clear of the collar's swelling).
 BASE_OFFSET = 0.05
+#: ... as the median over this much of its axis from there, m. A junction node placed short of the
+#: true fork hangs a few cm of the parent's own wood on the branch, and smoothing (which never lets a
+#: branch thicken toward its tip) carries that thickness over the next node or two; a hand's width of
+#: the branch's own wood outvotes it, and a real branch tapers by well under a millimetre over it.
+BASE_SPAN = 0.1
 #: Below this junction angle the branch's axis line is not followed back to the parent's, deg: at a
 #: narrow fork a small error in the line moves the meeting point by that error over sin(angle) along
 #: the parent (3-4 times at 15-20 deg); the level-set graph already places its forks where the arms meet.
 VIRTUAL_CUT_MIN_ANGLE = 45.0
+#: Where a narrow fork's two arms are compared to find where they part, m along the branch from
+#: the junction, and the step between compared points.
+PARTING_WINDOW = (0.05, 0.35)
+PARTING_STEP = 0.025
+#: A parting point further than this before the junction is not believed, m.
+PARTING_MAX_BACK = 0.4
 #: Side branches leaving their parent within this of each other leave one spot of it, m (the graph's
 #: forks where a branch touches another spread over a few cm of the touched one).
 THROUGH_REACH = 0.12
@@ -57,6 +68,7 @@ class Lateral:
     ratio: float  # base diameter / parent diameter at the junction
     radial_angle: float | None
     base_diameter: float
+    approach: float = 0.0  # how much closer to the trunk axis its first AXIS_SPAN comes, horizontally, m
 
 
 class Context:
@@ -178,13 +190,23 @@ class Context:
             ratio=0.0, radial_angle=radial_angle(t, self.trunk_axis, t.pos[j], chord, 0.1, 75.0),
             base_diameter=0.0,
         )
+        lat.approach = self._axis_offset(t.pos[j]) - min(
+            self._axis_offset(t.path_point(j, nodes, s)) for s in np.arange(0.05, AXIS_SPAN + 1e-9, 0.05))
         # Diameters at a fork node are a blend of parent and child (their points mix there): the
         # branch is measured a little past where it leaves the parent's bark, the parent upstream.
-        base_r = self.radius_along(lat, self._exit_distance(lat, 0.0) + BASE_OFFSET)
+        start = self._exit_distance(lat, 0.0) + BASE_OFFSET
+        base_r = float(np.median([self.radius_along(lat, start + f * BASE_SPAN) for f in np.linspace(0, 1, 5)]))
         parent_r = self.parent_radius(lat)
         lat.base_diameter = float(2 * base_r)
         lat.ratio = float(base_r / parent_r) if parent_r > 0 else 0.0
         return lat
+
+    def _axis_offset(self, p: np.ndarray) -> float:
+        """Horizontal distance of a point from the trunk axis, m."""
+        c, d = self.trunk_axis
+        rel = p - c
+        out = rel - np.dot(rel, d) * d
+        return float(np.hypot(out[0], out[1]))
 
     def stubby(self, lat: Lateral, min_slenderness: float) -> bool:
         """Whether a lateral's axis is shorter than ``min_slenderness`` times its base diameter: a
@@ -272,8 +294,9 @@ class Context:
         distance to the parent's centre line exceeds the parent's radius), so a junction node placed
         a little off the true fork does not move the cut into the parent's wood. At junction angles of
         ``VIRTUAL_CUT_MIN_ANGLE`` and more, that point is taken on the branch's own axis line followed
-        back to the parent's (:meth:`_virtual_cut`). Without such a
-        point (a lost parent line), the branch is taken to leave the bark ``r_parent / sin(junction
+        back to the parent's (:meth:`_virtual_cut`); below that angle, the graph's junction sits
+        where the arms part, and the cut moves back to where they meet (:meth:`_parting_cut`).
+        Without a parent line, the branch is taken to leave the bark ``r_parent / sin(junction
         angle)`` from the junction.
         """
         t = self.topo
@@ -282,6 +305,7 @@ class Context:
         if virtual is not None:
             return virtual
         d = self._exit_distance(lat, collar_offset)
+        parting = self._parting_cut(lat, collar_offset, d) if lat.junction_angle < VIRTUAL_CUT_MIN_ANGLE else None
         p = t.path_point(lat.junction, nodes, d)
         q = t.path_point(lat.junction, nodes, d + 0.02)
         direction = q - p
@@ -292,7 +316,43 @@ class Context:
                                                                                  t.pos[nodes]]), axis=0), axis=1))])
         r_along = np.concatenate([[self.radius[nodes[0]]], self.radius[nodes]])
         diameter = float(2 * np.interp(d, s, r_along))
+        if parting is not None:
+            return parting[0], parting[1], diameter
         return p, direction, diameter
+
+    def _parting_cut(self, lat: Lateral, collar_offset: float, current: float):
+        """Cut point and direction at a narrow fork from where its two arms part; None to keep ``current``.
+
+        At a narrow fork the graph's junction is where the two arms' bark parts, not where their axes
+        meet: before it the node clusters hold both arms. The branch then leaves its parent's bark
+        well before the junction, and the cut taken from it lands beyond the collar, by about the
+        branch's radius over the sine of the crotch angle (15-20 cm at 15-20 deg). Where the arms are
+        clear of each other (``PARTING_WINDOW``), the distance between the branch's axis and the
+        carrier's grows by the sine of the junction angle per metre; extrapolated back to the junction
+        and down to the parent's radius, it gives where the branch's axis leaves the parent's bark.
+        Only a cut moved back toward the parent, by at most ``PARTING_MAX_BACK``, is used.
+        """
+        carrier = self.carrier(lat)
+        if carrier is None:
+            return None
+        t = self.topo
+        lo, hi = PARTING_WINDOW
+        arms = (lat.axis_nodes, self.axis_nodes(carrier))
+        for nodes in arms:
+            path = np.vstack([t.pos[lat.junction][None], t.pos[nodes]])
+            if np.linalg.norm(np.diff(path, axis=0), axis=1).sum() < hi:
+                return None
+        u = np.arange(lo, hi + 1e-9, PARTING_STEP)
+        branch, other = (np.array([t.path_point(lat.junction, nodes, x) for x in u]) for nodes in arms)
+        _, gap = np.polyfit(u, np.linalg.norm(branch - other, axis=1), 1)
+        sin = np.sin(np.radians(max(lat.junction_angle, 5.0)))
+        leaves = (self.parent_radius(lat) - gap) / sin + collar_offset
+        if not -PARTING_MAX_BACK <= leaves < current:
+            return None
+        centre = branch.mean(axis=0)
+        _, vecs = np.linalg.eigh((branch - centre).T @ (branch - centre))
+        direction = vecs[:, -1] if vecs[:, -1] @ (branch[-1] - branch[0]) >= 0 else -vecs[:, -1]
+        return branch[0] + (leaves - u[0]) * direction, direction
 
     def _distance_to_parent(self, line: list[int], q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance of points ``q`` (k, 3) to the parent's centre line and the parent's radius there."""

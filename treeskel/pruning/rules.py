@@ -79,10 +79,18 @@ def competing(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
 
 
 def codominant(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
+    """Side arms nearly as thick as the arm carrying their parent on, right at the fork.
+
+    Only arms at least ``competing_min_ratio`` of their parent's diameter qualify: the two arms of a
+    real co-dominant fork each carry most of the parent's cross-section (about 0.7 of its diameter
+    for equal arms, by the pipe model). The radii of the fork's own nodes compared here are a blend
+    of parent and arms; a lateral of half its parent's diameter or less, measured clear of the fork,
+    is a side branch whatever they say.
+    """
     hits: Hits = {}
     for sid, lat in lats.items():
         cont = ctx.carrier(lat)
-        if cont is None or lat.seg.order < p.codominant_min_order:
+        if cont is None or lat.seg.order < p.codominant_min_order or lat.ratio < p.competing_min_ratio:
             continue
         other = ctx.radius[ctx.chain[cont][0]]
         share = float(ctx.radius[lat.chain[0]] / other) if other > 0 else 0.0
@@ -98,7 +106,8 @@ def inward(ctx: Context, lats: dict[int, Lateral], p: PruningParams) -> Hits:
     for sid, lat in lats.items():
         if (lat.seg.order >= p.inward_min_order and lat.radial_angle is not None
                 and lat.parent_elevation <= p.inward_max_parent_elevation_deg
-                and lat.radial_angle >= p.inward_min_radial_angle_deg and lat.axis_length >= p.inward_min_length):
+                and lat.radial_angle >= p.inward_min_radial_angle_deg and lat.axis_length >= p.inward_min_length
+                and lat.approach >= p.inward_min_approach):
             _add(hits, sid, RuleHit(
                 rule="inward", measured=lat.radial_angle, threshold=p.inward_min_radial_angle_deg, comparison=">=",
                 unit="deg", detail=f"grows {lat.radial_angle:.0f} deg off the outward direction, toward the trunk"))
