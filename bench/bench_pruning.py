@@ -31,7 +31,7 @@ Scores
 Usage::
 
     python bench/bench_pruning.py [--seeds 2100-2111] [--points 200000] [--mode truth,skeleton,pipeline]
-        [--profile meadow_high_stem] [--set '{"min_slenderness": 0}']
+        [--profile meadow_high_stem] [--set '{"min_slenderness": 0}'] [--synth '{"hole_rate": 0.3}']
 """
 
 from __future__ import annotations
@@ -289,13 +289,14 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default="meadow_high_stem")
     ap.add_argument("--set", default="{}", help='overrides of the profile, JSON, e.g. \'{"min_slenderness": 0}\'')
     ap.add_argument("--dump", default=None, help="directory to write each measured graph and the truth to")
+    ap.add_argument("--synth", default="{}", help='overrides of the synthetic trees, JSON, e.g. \'{"hole_rate": 0.3}\'')
     args = ap.parse_args(argv)
     params = PruningParams.model_validate({"profile": args.profile} | json.loads(args.set))
     modes = args.mode.split(",")
     rows: dict[str, list[dict]] = {m: [] for m in modes}
     for seed in parse_seeds(args.seeds):
         t0 = time.perf_counter()
-        tree = make_tree(SynthParams(seed=seed, n_points=args.points))
+        tree = make_tree(SynthParams.model_validate({"seed": seed, "n_points": args.points} | json.loads(args.synth)))
         truth_desc = describe(tree.skeleton)
         line = f"seed {seed}: {len(tree.pruning_truth)} planted ({', '.join(d['kind'] for d in tree.pruning_truth)})"
         for mode in modes:

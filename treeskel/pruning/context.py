@@ -35,7 +35,8 @@ BASE_OFFSET = 0.05
 BASE_SPAN = 0.1
 #: Below this junction angle the branch's axis line is not followed back to the parent's, deg: at a
 #: narrow fork a small error in the line moves the meeting point by that error over sin(angle) along
-#: the parent (3-4 times at 15-20 deg); the level-set graph already places its forks where the arms meet.
+#: the parent (3-4 times at 15-20 deg). There the cut comes from how the two arms part instead
+#: (:meth:`Context._parting_cut`).
 VIRTUAL_CUT_MIN_ANGLE = 45.0
 #: Where a narrow fork's two arms are compared to find where they part, m along the branch from
 #: the junction, and the step between compared points.
