@@ -373,7 +373,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # scaffolds are meant to be thick, cuts are kept small, old trees are rejuvenated over years.
     "meadow_high_stem": dict(
         min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, min_support=0.4, max_cut_diameter=0.10, collar_offset=0.03, season_cap_share=0.25,
-        sprout_min_elevation_deg=75.0, sprout_min_rise_deg=10.0, sprout_max_ratio=0.6, sprout_min_order=2,
+        sprout_min_elevation_deg=78.0, sprout_min_rise_deg=10.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=2, competing_min_reach_share=0.5, competing_min_reach=1.0, codominant_min_ratio=0.8, codominant_min_order=2,
         inward_min_radial_angle_deg=135.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0, inward_min_approach=0.1,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2, crossing_min_convergence=0.03, crossing_through_gap=0.3,
@@ -385,7 +385,7 @@ PRUNING_PROFILES: dict[str, dict[str, object]] = {
     # well under half its diameter, smaller cuts, a lighter season.
     "central_leader": dict(
         min_diameter=0.01, min_branch_length=0.15, min_slenderness=8.0, min_support=0.4, max_cut_diameter=0.06, collar_offset=0.03, season_cap_share=0.20,
-        sprout_min_elevation_deg=75.0, sprout_min_rise_deg=10.0, sprout_max_ratio=0.6, sprout_min_order=2,
+        sprout_min_elevation_deg=78.0, sprout_min_rise_deg=10.0, sprout_max_ratio=0.6, sprout_min_order=2,
         competing_min_ratio=0.5, competing_min_order=1, competing_min_reach_share=0.5, competing_min_reach=0.5, codominant_min_ratio=0.75, codominant_min_order=1,
         inward_min_radial_angle_deg=120.0, inward_min_length=0.1, inward_min_order=2, inward_max_parent_elevation_deg=75.0, inward_min_approach=0.1,
         crossing_gap=0.03, crossing_min_path=0.5, crossing_path_ratio=4.0, crossing_min_order=2, crossing_min_convergence=0.03, crossing_through_gap=0.3,
@@ -435,7 +435,7 @@ class PruningParams(BaseModel):
     max_cut_diameter: float | None = _pf(0, 2, "No cut wider than this is proposed, m (large wounds on apple heal badly and decay: about 10 cm on old meadow trees, less on intensive ones).")
     collar_offset: float | None = _pf(0, 0.3, "Cut this far outside the parent's bark, m (Shigo: just outside the branch collar, 1-3 cm).")
     season_cap_share: float | None = _pf(0, 1, "Largest share of the crown's wood volume removed in one season (extension guidance: a quarter; a fifth on intensive trees).")
-    sprout_min_elevation_deg: float | None = _pf(-90, 90, "Water sprout: at least this steep over its first metre, deg (within 15 deg of vertical: sprouts shoot straight up; steep laterals are not sprouts).")
+    sprout_min_elevation_deg: float | None = _pf(-90, 90, "Water sprout: at least this steep over its first metre, deg (within 12 deg of vertical: sprouts shoot straight up, steep laterals are not sprouts; the elevation is measured within about 1 deg. At 75 deg, 11 of the 15 false sprout calls on 408 synthetic pruning trees were natural laterals at 75.1-76.2 deg, and every true one measured 80.9 deg or more).")
     sprout_min_rise_deg: float | None = _pf(0, 180, "Water sprout: at least this much steeper than its parent at the junction, deg (on an upright parent a vertical shoot may be its own fork; 10: sprouts also rise from steep scaffolds, and on the 168 pruning trees looked at 20 deg missed 4 of them and kept out 1 false candidate).")
     sprout_max_ratio: float | None = _pf(0, 2, "Water sprout: thinner than this share of the parent (thicker ones are competitors).")
     sprout_min_order: int | None = _pf(1, 20, "Water sprout: order at least this (2: on a scaffold, not on the stem).")

@@ -647,3 +647,11 @@ def test_inward_needs_the_branch_to_come_closer_to_the_axis():
     g, added = _tree_with(lambda b, sc: b.branch(b.along(sc[0], 1.4), elevation=10, azimuth=140, length=0.8,
                                                  r0=0.013, r1=0.01))
     assert len(_candidate_on(_fired(g, "inward")[0], added)) == 1
+
+
+def test_a_steep_lateral_leaning_over_12_deg_is_no_water_sprout():
+    steep = lambda b, sc: b.branch(b.along(sc[0], 1.0), elevation=76.5, azimuth=0, length=1.0, r0=0.012, r1=0.008)  # noqa: E731
+    g, added = _tree_with(steep)
+    assert "water_sprout" not in _fired(g, "water_sprout")[1]
+    report, _ = _fired(g, "water_sprout", sprout_min_elevation_deg=75.0)
+    assert len(_candidate_on(report, added)) == 1
