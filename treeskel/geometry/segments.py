@@ -76,13 +76,19 @@ def parent_direction(topo: Topology, junction: int, span: float) -> np.ndarray:
     return v if np.linalg.norm(v) > 1e-9 else np.array([0.0, 0.0, 1.0])
 
 
+def axis_offset(axis: tuple[np.ndarray, np.ndarray], p: np.ndarray) -> np.ndarray:
+    """Horizontal offset of point ``p`` from an axis (point, unit direction): the outward direction there."""
+    c, d = axis
+    rel = p - c
+    out = rel - np.dot(rel, d) * d
+    out[2] = 0.0
+    return out
+
+
 def radial_angle(topo: Topology, axis: tuple[np.ndarray, np.ndarray], base: np.ndarray, direction: np.ndarray,
                  min_offset: float, max_elevation: float) -> float | None:
     """Angle between a direction's horizontal part and the outward horizontal from the trunk axis."""
-    c, d = axis
-    rel = base - c
-    out = rel - np.dot(rel, d) * d
-    out[2] = 0.0
+    out = axis_offset(axis, base)
     h = direction.copy()
     h[2] = 0.0
     if np.linalg.norm(out) < min_offset or np.linalg.norm(h) < 1e-9:

@@ -13,7 +13,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from treeskel.errors import TreeskelError
-from treeskel.geometry.segments import angle_between, elevation_azimuth, parent_direction, radial_angle, trunk_axis
+from treeskel.geometry.segments import (
+    angle_between,
+    axis_offset,
+    elevation_azimuth,
+    parent_direction,
+    radial_angle,
+    trunk_axis,
+)
 from treeskel.geometry.support import support as chain_support
 from treeskel.geometry.support import typical_support
 from treeskel.geometry.topology import Topology
@@ -204,10 +211,7 @@ class Context:
 
     def _axis_offset(self, p: np.ndarray) -> float:
         """Horizontal distance of a point from the trunk axis, m."""
-        c, d = self.trunk_axis
-        rel = p - c
-        out = rel - np.dot(rel, d) * d
-        return float(np.hypot(out[0], out[1]))
+        return float(np.linalg.norm(axis_offset(self.trunk_axis, p)))
 
     def stubby(self, lat: Lateral, min_slenderness: float) -> bool:
         """Whether a lateral's axis is shorter than ``min_slenderness`` times its base diameter: a
@@ -306,19 +310,20 @@ class Context:
         if virtual is not None:
             return virtual
         d = self._exit_distance(lat, collar_offset)
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.vstack([t.pos[lat.junction][None],
+                                                                                 t.pos[nodes]]), axis=0), axis=1))])
+        r_along = np.concatenate([[self.radius[nodes[0]]], self.radius[nodes]])
+        # the diameter is read on the branch's clear wood at the path's cut, wherever the cut goes
+        diameter = float(2 * np.interp(d, s, r_along))
         parting = self._parting_cut(lat, collar_offset, d) if lat.junction_angle < VIRTUAL_CUT_MIN_ANGLE else None
+        if parting is not None:
+            return parting[0], parting[1], diameter
         p = t.path_point(lat.junction, nodes, d)
         q = t.path_point(lat.junction, nodes, d + 0.02)
         direction = q - p
         if np.linalg.norm(direction) < 1e-9:
             direction = t.pos[nodes[-1]] - t.pos[lat.junction]
         direction = direction / max(np.linalg.norm(direction), 1e-12)
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.vstack([t.pos[lat.junction][None],
-                                                                                 t.pos[nodes]]), axis=0), axis=1))])
-        r_along = np.concatenate([[self.radius[nodes[0]]], self.radius[nodes]])
-        diameter = float(2 * np.interp(d, s, r_along))
-        if parting is not None:
-            return parting[0], parting[1], diameter
         return p, direction, diameter
 
     def _parting_cut(self, lat: Lateral, collar_offset: float, current: float):
