@@ -32,14 +32,13 @@ from treeskel.schema import RuleHit, Segment, TreeGraph
 AXIS_SPAN = 1.0
 #: Length over which the parent's direction at a junction is taken, m.
 PARENT_SPAN = 0.2
-#: A branch's base diameter is taken this far past where it leaves the parent's bark, m (as
-#: callipers would be put on it, clear of the collar's swelling).
-BASE_OFFSET = 0.05
-#: ... as the median over this much of its axis from there, m. A junction node placed short of the
-#: true fork hangs a few cm of the parent's own wood on the branch, and smoothing (which never lets a
-#: branch thicken toward its tip) carries that thickness over the next node or two; a hand's width of
-#: the branch's own wood outvotes it, and a real branch tapers by well under a millimetre over it.
-BASE_SPAN = 0.1
+#: A branch's base diameter is taken this far past where it leaves the parent's bark, m: a hand's
+#: width out, clear of the collar's swelling and of the parent's own wood that a junction placed short
+#: of the fork hangs on the branch's first few cm (smoothing, which never lets a branch thicken toward
+#: its tip, carries that thickness on for a node or two). A real branch tapers by well under a
+#: millimetre over it. (At 5 cm, natural laterals of ratio 0.40 were measured at 0.57. The median of
+#: five readings over 5-15 cm gave the same figures everywhere, as the smoothed radii only fall.)
+BASE_OFFSET = 0.1
 #: Below this junction angle the branch's axis line is not followed back to the parent's, deg: at a
 #: narrow fork a small error in the line moves the meeting point by that error over sin(angle) along
 #: the parent (3-4 times at 15-20 deg). There the cut comes from how the two arms part instead
@@ -49,8 +48,11 @@ VIRTUAL_CUT_MIN_ANGLE = 45.0
 #: the junction, and the step between compared points.
 PARTING_WINDOW = (0.05, 0.35)
 PARTING_STEP = 0.025
-#: A parting point further than this before the junction is not believed, m.
+#: A cut (collar offset included) moved further than this back before the junction is not believed, m.
 PARTING_MAX_BACK = 0.4
+#: The junction angle whose sine turns the arms' gap into a distance is taken as at least this, deg:
+#: below it a centimetre of error in the gap moves the cut 6 cm and more.
+PARTING_MIN_ANGLE = 10.0
 #: Side branches leaving their parent within this of each other leave one spot of it, m (the graph's
 #: forks where a branch touches another spread over a few cm of the touched one).
 THROUGH_REACH = 0.12
@@ -76,7 +78,7 @@ class Lateral:
     ratio: float  # base diameter / parent diameter at the junction
     radial_angle: float | None
     base_diameter: float
-    approach: float = 0.0  # how much closer to the trunk axis its first AXIS_SPAN comes, horizontally, m
+    approach: float = 0.0  # how much closer to the trunk axis its first AXIS_SPAN comes at most, horizontally, m
 
 
 class Context:
@@ -198,12 +200,11 @@ class Context:
             ratio=0.0, radial_angle=radial_angle(t, self.trunk_axis, t.pos[j], chord, 0.1, 75.0),
             base_diameter=0.0,
         )
-        lat.approach = self._axis_offset(t.pos[j]) - min(
-            self._axis_offset(t.path_point(j, nodes, s)) for s in np.arange(0.05, AXIS_SPAN + 1e-9, 0.05))
+        lat.approach = max(0.0, self._axis_offset(t.pos[j]) - min(
+            self._axis_offset(t.path_point(j, nodes, s)) for s in np.arange(0.05, AXIS_SPAN + 1e-9, 0.05)))
         # Diameters at a fork node are a blend of parent and child (their points mix there): the
         # branch is measured a little past where it leaves the parent's bark, the parent upstream.
-        start = self._exit_distance(lat, 0.0) + BASE_OFFSET
-        base_r = float(np.median([self.radius_along(lat, start + f * BASE_SPAN) for f in np.linspace(0, 1, 5)]))
+        base_r = self.radius_along(lat, self._exit_distance(lat, 0.0) + BASE_OFFSET)
         parent_r = self.parent_radius(lat)
         lat.base_diameter = float(2 * base_r)
         lat.ratio = float(base_r / parent_r) if parent_r > 0 else 0.0
@@ -313,7 +314,8 @@ class Context:
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.vstack([t.pos[lat.junction][None],
                                                                                  t.pos[nodes]]), axis=0), axis=1))])
         r_along = np.concatenate([[self.radius[nodes[0]]], self.radius[nodes]])
-        # the diameter is read on the branch's clear wood at the path's cut, wherever the cut goes
+        # The wound is the branch's own cross-section: at a cut moved back into a narrow fork the
+        # fitted radii blend both arms, so the diameter is read on the branch's clear wood.
         diameter = float(2 * np.interp(d, s, r_along))
         parting = self._parting_cut(lat, collar_offset, d) if lat.junction_angle < VIRTUAL_CUT_MIN_ANGLE else None
         if parting is not None:
@@ -331,12 +333,15 @@ class Context:
 
         At a narrow fork the graph's junction is where the two arms' bark parts, not where their axes
         meet: before it the node clusters hold both arms. The branch then leaves its parent's bark
-        well before the junction, and the cut taken from it lands beyond the collar, by about the
-        branch's radius over the sine of the crotch angle (15-20 cm at 15-20 deg). Where the arms are
+        well before the junction, and the cut taken from it lands beyond the collar, by up to the two
+        arms' radii over the sine of the crotch angle (15-20 cm at 15-20 deg). Where the arms are
         clear of each other (``PARTING_WINDOW``), the distance between the branch's axis and the
         carrier's grows by the sine of the junction angle per metre; extrapolated back to the junction
         and down to the parent's radius, it gives where the branch's axis leaves the parent's bark.
-        Only a cut moved back toward the parent, by at most ``PARTING_MAX_BACK``, is used.
+        Only a cut moved back toward the parent, by at most ``PARTING_MAX_BACK``, is used. (Where the
+        carrier turns away too, the gap grows faster than that sine and the cut moves back a little
+        too far; the angle between the two arms' lines, tried instead, found 3 cuts fewer, as the
+        arms bend.)
         """
         carrier = self.carrier(lat)
         if carrier is None:
@@ -351,7 +356,7 @@ class Context:
         u = np.arange(lo, hi + 1e-9, PARTING_STEP)
         branch, other = (np.array([t.path_point(lat.junction, nodes, x) for x in u]) for nodes in arms)
         _, gap = np.polyfit(u, np.linalg.norm(branch - other, axis=1), 1)
-        sin = np.sin(np.radians(max(lat.junction_angle, 5.0)))
+        sin = np.sin(np.radians(max(lat.junction_angle, PARTING_MIN_ANGLE)))
         leaves = (self.parent_radius(lat) - gap) / sin + collar_offset
         if not -PARTING_MAX_BACK <= leaves < current:
             return None
