@@ -349,10 +349,8 @@ class Context:
         t = self.topo
         lo, hi = PARTING_WINDOW
         arms = (lat.axis_nodes, self.axis_nodes(carrier))
-        for nodes in arms:
-            path = np.vstack([t.pos[lat.junction][None], t.pos[nodes]])
-            if np.linalg.norm(np.diff(path, axis=0), axis=1).sum() < hi:
-                return None
+        if min(self.edge_length[nodes].sum() for nodes in arms) < hi:  # both arms reach past the window
+            return None
         u = np.arange(lo, hi + 1e-9, PARTING_STEP)
         branch, other = (np.array([t.path_point(lat.junction, nodes, x) for x in u]) for nodes in arms)
         _, gap = np.polyfit(u, np.linalg.norm(branch - other, axis=1), 1)

@@ -231,12 +231,14 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
     dist = np.linalg.norm(pts[i] - pts[j], axis=1)
     clear = dist - rad[i] - rad[j]
     close = clear < p.crossing_gap
+    # the branch (lateral axis) each edge belongs to
+    of_segment = {sid: ctx.axis_start(sid) for sid in ctx.segments}
+    axis = np.array([of_segment[int(ctx.seg_of[c])] for c in child])
     inside = dist + np.minimum(rad[i], rad[j]) <= np.maximum(rad[i], rad[j])
     if inside.any():
         # A stretch of one branch lying wholly inside another's wood is that wood, split off in the
         # graph (a strand of a thick limb), not a branch passing it: none of its pairs with that
         # branch count. (Nodes at a real contact may nearly coincide; their bark still sticks out.)
-        axis = np.array([ctx.axis_start(int(ctx.seg_of[c])) for c in child])
         ai, aj = axis[edge[i]], axis[edge[j]]
         wood = {*zip(i[inside].tolist(), aj[inside].tolist(), strict=True), *zip(j[inside].tolist(), ai[inside].tolist(), strict=True)}
         close &= np.array([(a, y) not in wood and (b, x) not in wood
@@ -261,7 +263,7 @@ def crossing(ctx: Context, lats: dict[int, Lateral], p: PruningParams, step: flo
     best: dict[int, dict[int, float]] = {}  # victim -> other -> smallest clearance
     stubs: dict[int, bool] = {}
     for ii, jj, c in zip(i, j, clear, strict=True):
-        sa, sb = ctx.axis_start(int(ctx.seg_of[child[edge[ii]]])), ctx.axis_start(int(ctx.seg_of[child[edge[jj]]]))
+        sa, sb = int(axis[edge[ii]]), int(axis[edge[jj]])
         if sa == sb or _stub(ctx, sa, p, stubs) or _stub(ctx, sb, p, stubs):
             # a stub is its parent's own wood split off at a fork in the graph (a strand of a thick
             # limb beside another): no branch to rub, and no evidence of a branch rubbing

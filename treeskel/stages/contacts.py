@@ -397,18 +397,18 @@ def rejoin_contacts(
         return parent, 0
     kids = children_lists(parent, reached)
     nodes = cKDTree(centres)
-    n = _rejoin_facing(parent, reached, kids, n_trunk, centres, linked, nodes, max_tip_gap,
-                       np.cos(np.radians(max_deviation_deg)), min_opposite_cos)
-    neighbours: dict[int, list[int]] = {}
+    neighbours: dict[int, list[int]] = {}  # clusters linked in the cloud, both ways
     if linked is not None:
         for x, y in zip(np.asarray(linked[0]).tolist(), np.asarray(linked[1]).tolist(), strict=True):
             neighbours.setdefault(x, []).append(y)
             neighbours.setdefault(y, []).append(x)
+    n = _rejoin_facing(parent, reached, kids, n_trunk, centres, neighbours, nodes, max_tip_gap,
+                       np.cos(np.radians(max_deviation_deg)), min_opposite_cos)
     n += _hang_from_own_base(parent, reached, kids, n_trunk, centres, neighbours, nodes, max_tip_gap, min_opposite_cos)
     return parent, n
 
 
-def _rejoin_facing(parent, reached, kids, n_trunk: int, centres, linked, nodes: cKDTree, max_tip_gap: float,
+def _rejoin_facing(parent, reached, kids, n_trunk: int, centres, neighbours, nodes: cKDTree, max_tip_gap: float,
                    cos_dev: float, min_opposite_cos: float) -> int:
     """Split branches whose two pieces' tips face each other, hung back from their base; in place."""
     leaves = [v for v in range(n_trunk, len(parent)) if reached[v] and parent[v] >= 0 and not kids[v]]
@@ -417,13 +417,6 @@ def _rejoin_facing(parent, reached, kids, n_trunk: int, centres, linked, nodes: 
     if len(leaves) < 2:
         return 0
     tips = cKDTree(centres[leaves])
-    is_leaf = np.zeros(len(parent), bool)
-    is_leaf[leaves] = True
-    link: set[tuple[int, int]] = set()
-    if linked is not None:
-        li, lj = np.asarray(linked[0]), np.asarray(linked[1])
-        both = is_leaf[li] & is_leaf[lj]
-        link = {(int(min(x, y)), int(max(x, y))) for x, y in zip(li[both], lj[both], strict=True)}
     pairs = []
     for i, j in sorted(tips.query_pairs(max_tip_gap)):
         a, c = leaves[i], leaves[j]
@@ -431,7 +424,7 @@ def _rejoin_facing(parent, reached, kids, n_trunk: int, centres, linked, nodes: 
         # facing each other: each tip lies near the line the other one heads along
         offset = max(float(np.linalg.norm(np.cross(gap, heading[a]))), float(np.linalg.norm(np.cross(gap, heading[c]))))
         if float(-(heading[a] @ heading[c])) >= cos_dev and offset <= FACING_OFFSET:
-            pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c, (min(a, c), max(a, c)) in link))
+            pairs.append((float(np.linalg.norm(centres[a] - centres[c])), a, c, c in neighbours.get(a, ())))
     if not pairs:
         return 0
     weight = _subtree_size(parent, reached)
