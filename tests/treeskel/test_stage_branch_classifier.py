@@ -74,3 +74,24 @@ def test_the_probability_goes_with_a_mask_equal_to_the_forests_own_prediction():
         one = make_forest(BranchClassifierParams(n_estimators=2, max_depth=2)).fit(X, y1)
         major1, p1 = classify_with_probability(one, X)
         assert major1.tolist() == (one.predict(X) == 1).tolist() and p1.tolist() == [float(y1[0])] * 3000
+
+
+def test_forest_predictions_do_not_depend_on_the_threads():
+    # rows split among threads, each summing its rows' trees in order: bit for bit what one thread
+    # gives (scikit-learn's own threads add trees into one array in the order they finish)
+    import copy
+
+    from sklearn.ensemble import RandomForestClassifier
+
+    from treeskel.stages import forest
+
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(2000, 4))
+    model = RandomForestClassifier(n_estimators=40, random_state=0, n_jobs=2).fit(X, X[:, 0] + 0.5 * X[:, 1] > 0)
+    rows = rng.normal(size=(forest.MIN_SPLIT_ROWS * 2, 4))
+    single = copy.copy(model)
+    single.n_jobs = 1
+    expected = single.predict_proba(rows)
+    for _ in range(3):
+        assert np.array_equal(forest.predict_proba(model, rows), expected)
+    assert np.array_equal(forest.predict(model, rows), single.predict(rows))

@@ -27,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from treeskel.params import BranchClassifierParams
+from treeskel.stages import forest
 from treeskel.stages.grid import voxel_centroids
 
 CHUNK = 500_000
@@ -117,7 +118,7 @@ def predict_rows(model, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     probability = np.zeros(len(rows))
     classes = list(model.classes_)
     for start in range(0, len(rows), CHUNK):
-        proba = model.predict_proba(rows[start : start + CHUNK])
+        proba = forest.predict_proba(model, rows[start : start + CHUNK])
         p_major = proba[:, classes.index(1)] if 1 in classes else np.zeros(len(proba))
         p_minor = proba[:, classes.index(0)] if 0 in classes else np.zeros(len(proba))
         major[start : start + CHUNK] = p_major > p_minor

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from treeskel.stages import forest
 from treeskel.stages.features import moments_at
 from treeskel.stages.grid import voxel_centroids
 
@@ -67,4 +68,4 @@ def classify(model, xyz: np.ndarray, rgb: np.ndarray) -> np.ndarray:
     """Boolean mask, True for colour noise; ``model``'s class 1 is noise."""
     if len(xyz) == 0:
         return np.zeros(0, dtype=bool)
-    return model.predict(features(xyz, rgb)) == 1
+    return forest.predict(model, features(xyz, rgb)) == 1

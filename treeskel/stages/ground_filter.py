@@ -22,6 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from treeskel.params import GroundFilterParams
+from treeskel.stages import forest
 from treeskel.stages.branch_classifier import voxel_rows
 from treeskel.stages.features import moments_at
 
@@ -84,5 +85,5 @@ def classify(model, xyz: np.ndarray, params: GroundFilterParams | None = None) -
     cand, X = band_features(xyz, params)
     if len(cand):
         rows, inverse = voxel_rows(xyz[cand], X, params.predict_voxel)
-        is_ground[cand] = (model.predict(rows) == 1)[inverse]
+        is_ground[cand] = (forest.predict(model, rows) == 1)[inverse]
     return is_ground
