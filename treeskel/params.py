@@ -137,6 +137,14 @@ class TrunkParams(BaseModel):
     model_config = _FROZEN
     inlier_distance: float = Field(0.05, gt=0, le=1, description="Points within this of the trunk cylinder are trunk, m (paper: 5 cm).")
     slice_factor: float = Field(0.5, gt=0, le=5, description="Slice height as a fraction of the cylinder diameter (paper: half).")
+    label_margin: float = Field(
+        0.01, ge=0, le=1,
+        description="Trunk points (of the cylinder's shell and of stub nodes) more than this outside the radius of their "
+        "trunk slice take the label of the nearest leading-branch point: they are the bases of the branches leaving "
+        "the stem (treeskel.stages.stem_labels; labels only; 0: all stay trunk, the paper's behaviour), m. Held-out "
+        "synthetic trees: 99 % of the true trunk points lie within 1.6-2.5 cm of their slice's radius.",
+    )
+    label_reach: float = Field(0.1, gt=0, le=1, description="A trunk point is relabelled only to a leading-branch point this close, m.")
     connect_gap: float = Field(
         0.1, gt=0, le=0.5,
         description="Connectivity check: trunk candidates closer than this are connected, m (the paper gives no value; "
@@ -531,7 +539,7 @@ class PipelineParams(BaseModel):
 
 
 PAPER_BEHAVIOUR = {
-    "trunk": {"crown_ring_width": 0, "refine_nodes": False},
+    "trunk": {"crown_ring_width": 0, "refine_nodes": False, "label_margin": 0},
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0,

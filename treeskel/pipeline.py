@@ -33,6 +33,7 @@ from treeskel.stages.graph import build_tree
 from treeskel.stages.halo import label_from_skeleton, sparse_halo
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
+from treeskel.stages.stem_labels import relabel_branch_bases
 from treeskel.stages.thin_tips import major_share, thin_tips
 from treeskel.stages.trunk import Cylinder, find_trunk
 from treeskel.stages.unsure_branches import node_confidence, typical_confidence, unsure_branches
@@ -298,6 +299,8 @@ def skeletonise(
     node_code[stub] = L.TRUNK
     node_code[thin | unsure] = L.MINOR
     sub_labels[branch_idx] = node_code[node_of_sub[branch_idx]]
+    sub_labels = relabel_branch_bases(xyz, sub_labels, trunk.centres, trunk.radii, trunk.cylinder.axis,
+                                      margin=params.trunk.label_margin, reach=params.trunk.label_reach)
     sub_labels = label_from_skeleton(xyz, halo, sub_labels, node_of_sub >= 0, graph_params.max_gap, L.NOISE)
     labels = sub_labels[inverse]
 

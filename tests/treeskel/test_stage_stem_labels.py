@@ -1,0 +1,54 @@
+"""Stage 10b: trunk points standing out from the stem go to the leading branch beside them."""
+
+import numpy as np
+import pytest
+
+from treeskel import labels as L
+from treeskel.params import PipelineParams
+from treeskel.stages.stem_labels import relabel_branch_bases
+
+
+def _stem_with_a_scaffold(seed=0):
+    """A 10 cm stem (z 0-1.5 m, slices every 5 cm) and a scaffold leaving it along +x at z = 1 m."""
+    rng = np.random.default_rng(seed)
+    z = rng.uniform(0, 1.5, 20_000)
+    a = rng.uniform(0, 2 * np.pi, 20_000)
+    r = 0.1 + rng.normal(0, 0.002, 20_000)
+    stem = np.c_[r * np.cos(a), r * np.sin(a), z]
+    t = rng.uniform(0.05, 0.6, 3000)  # the scaffold's axis from 5 cm inside the stem outward
+    b = rng.uniform(0, 2 * np.pi, 3000)
+    scaffold = np.c_[t, 0.03 * np.cos(b), 1.0 + 0.03 * np.sin(b)]
+    xyz = np.vstack([stem, scaffold])
+    # Stage 7 takes everything within 5 cm of the cylinder as trunk: the scaffold's first 10 cm too.
+    labels = np.where(np.r_[np.zeros(len(stem), bool), t > 0.15], L.LEADING_BASE + 1, L.TRUNK)
+    truth = np.r_[np.full(len(stem), L.TRUNK), np.full(len(scaffold), L.LEADING_BASE + 1)]
+    centres = np.c_[np.zeros(30), np.zeros(30), np.arange(30) * 0.05 + 0.025]
+    return xyz, labels, truth, centres, np.full(30, 0.1)
+
+
+def test_the_base_of_a_scaffold_inside_the_trunk_shell_goes_to_the_scaffold():
+    xyz, labels, truth, centres, radii = _stem_with_a_scaffold()
+    out = relabel_branch_bases(xyz, labels, centres, radii, np.array([0, 0, 1.0]), margin=0.01, reach=0.1)
+    base = (truth == L.LEADING_BASE + 1) & (labels == L.TRUNK)
+    outside = base & (np.hypot(xyz[:, 0], xyz[:, 1]) > 0.11)
+    assert (out[outside] == L.LEADING_BASE + 1).all()
+    stem = truth == L.TRUNK
+    assert (out[stem] == L.TRUNK).mean() > 0.999  # the bark stays trunk
+    assert (out[labels != L.TRUNK] == labels[labels != L.TRUNK]).all()  # only trunk points change
+
+
+def test_margin_zero_and_no_branch_in_reach_keep_the_labels():
+    xyz, labels, truth, centres, radii = _stem_with_a_scaffold()
+    axis = np.array([0, 0, 1.0])
+    assert np.array_equal(relabel_branch_bases(xyz, labels, centres, radii, axis, margin=0, reach=0.1), labels)
+    far = relabel_branch_bases(xyz, labels, centres, radii, axis, margin=0.01, reach=0.001)
+    assert (far[labels == L.TRUNK] == L.TRUNK).mean() > 0.99
+
+
+def test_the_parameters_are_validated_and_the_paper_keeps_the_shell():
+    assert PipelineParams().trunk.label_margin == pytest.approx(0.01)
+    assert PipelineParams.paper().trunk.label_margin == 0
+    with pytest.raises(ValueError):
+        PipelineParams.model_validate({"trunk": {"label_margin": -0.01}})
+    with pytest.raises(ValueError):
+        PipelineParams.model_validate({"trunk": {"label_reach": 0}})
