@@ -32,11 +32,13 @@ from treeskel.errors import ParameterError, TreeskelError
 from treeskel.params import PipelineParams
 
 FIRST_EVALUATION_SEED = 1000
-DEFAULT_TREES = 12
+DEFAULT_TREES = 32
+#: Cap on the rows each training tree gives each model.
+DEFAULT_ROWS = 8_000
 #: Bumped whenever the training rows or targets change: ``treeskel train --if-missing`` retrains
 #: synthetic models of an older version. 2: fringe-dominated voxels are minor targets. 3: the
-#: context forest (``branch_context``) joins the set.
-TRAINING_VERSION = 3
+#: context forest (``branch_context``) joins the set. 4: 32 trees of 8000 rows (was 12 of 4000).
+TRAINING_VERSION = 4
 
 
 def synthetic_tree(seed: int, points: tuple[int, int] = (80_000, 1_200_000)):
@@ -206,7 +208,7 @@ def train(
     seed: int = 0,
     from_clouds: Iterable[Path | str] | None = None,
     params: PipelineParams | None = None,
-    rows_per_tree: int = 4_000,
+    rows_per_tree: int = DEFAULT_ROWS,
     tree_points: tuple[int, int] = (80_000, 1_200_000),
     n_jobs: int = -1,
     progress: Callable[[str], None] | None = None,
