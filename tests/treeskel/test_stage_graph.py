@@ -54,6 +54,18 @@ def test_gaps_over_max_gap_cut_the_tree_unless_bridged(weight):
     assert bridged.parent[3] == 2  # the fragment hangs from the end before the hole
 
 
+def test_holes_up_to_bridge_max_gap_are_bridged_and_the_default_reaches_0_8_m():
+    # A branch, a 65 cm hole (the forest's minor stretch as much as the scan's hole), and a piece too
+    # small (under bridge_large_fraction of the points) for the large-piece rule.
+    xyz = np.vstack([_line(0, 3.0), _line(3.65, 3.7)])
+    node, centres = _nodes(xyz)
+    assert GraphParams().bridge_max_gap == pytest.approx(0.8)
+    default = build_tree(xyz, node, centres, 1)
+    assert default.reached.all() and default.bridges == 1
+    shorter = build_tree(xyz, node, centres, 1, GraphParams(bridge_max_gap=0.5))
+    assert not shorter.reached.all()
+
+
 @pytest.mark.parametrize("weight, from_a", [(1.0, True), (0.0, False)])
 def test_bridge_prefers_the_direction_of_the_fragment(weight, from_a):
     # Branch A along x up to 1.0 m; a fragment continues it after a 20 cm hole. Branch B leaves A at
