@@ -230,16 +230,18 @@ class Context:
         if self.typical_support <= 0:
             return float("nan")
         nodes = list(lat.axis_nodes)
-        reach = np.cumsum(self.edge_length[nodes])
+        reach = self.arc_length(lat)
         nodes = [k for k, r, e in zip(nodes, reach, self.edge_length[nodes], strict=True) if r - e < AXIS_SPAN]
         return chain_support(self.n_points, self.edge_length, nodes, lat.base_diameter) / self.typical_support
 
+    def arc_length(self, lat: Lateral) -> np.ndarray:
+        """Distance along the branch's axis from its junction to each of its axis nodes, m (every axis
+        node's parent is the one before it, the first one's the junction)."""
+        return np.cumsum(self.edge_length[lat.axis_nodes])
+
     def radius_along(self, lat: Lateral, distance: float) -> float:
         """Smoothed radius of the branch ``distance`` along its axis from the junction."""
-        t = self.topo
-        path = np.vstack([t.pos[lat.junction][None], t.pos[lat.axis_nodes]])
-        s = np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))
-        return float(np.interp(distance, s, self.radius[lat.axis_nodes]))
+        return float(np.interp(distance, self.arc_length(lat), self.radius[lat.axis_nodes]))
 
     def parent_radius(self, lat: Lateral, span: float = 0.25) -> float:
         """Median radius of the parent's nodes up to ``span`` upstream of the junction (the junction's own
@@ -311,8 +313,7 @@ class Context:
         if virtual is not None:
             return virtual
         d = self._exit_distance(lat, collar_offset)
-        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.vstack([t.pos[lat.junction][None],
-                                                                                 t.pos[nodes]]), axis=0), axis=1))])
+        s = np.concatenate([[0.0], self.arc_length(lat)])
         r_along = np.concatenate([[self.radius[nodes[0]]], self.radius[nodes]])
         # The wound is the branch's own cross-section: at a cut moved back into a narrow fork the
         # fitted radii blend both arms, so the diameter is read on the branch's clear wood.
@@ -391,7 +392,7 @@ class Context:
             return None
         path_nodes = lat.axis_nodes
         dist, rp = self._distance_to_parent(line, t.pos[path_nodes])
-        s = np.cumsum(np.linalg.norm(np.diff(np.vstack([t.pos[lat.junction][None], t.pos[path_nodes]]), axis=0), axis=1))
+        s = self.arc_length(lat)
         outside = np.flatnonzero(dist >= rp)
         if len(outside) == 0:
             return None
