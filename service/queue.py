@@ -41,6 +41,8 @@ def celery_config(s: Settings) -> dict[str, Any]:
         "task_time_limit": s.hard_time_limit,
         "worker_prefetch_multiplier": 1,
         "worker_max_tasks_per_child": s.worker_max_tasks_per_child,
+        # a pool process imports the pipeline before it says it is up (a few seconds on a busy machine)
+        "worker_proc_alive_timeout": 60.0,
         "worker_send_task_events": False,
         "worker_hijack_root_logger": False,
         "task_serializer": "json",

@@ -2,8 +2,10 @@
 
 OpenMP (used by open3d and scikit-learn) deadlocks in a child forked from a process whose OpenMP
 runtime already started threads. So the prefork parent never imports the algorithms: the task
-module imports ``treeskel.pipeline`` inside the task, in the pool process, after the fork. Pool
-processes are recycled after ``worker_max_tasks_per_child`` jobs. Prefork (not ``solo``) is what
+module imports ``treeskel.pipeline`` in the pool process, after the fork: once when the process
+starts (``worker_process_init``, outside any job's time limit, so a soft limit can never strike a
+job half-way through importing scikit-learn and leave the process with a broken module), and again,
+at no cost, inside the task. Pool processes are recycled after ``worker_max_tasks_per_child`` jobs. Prefork (not ``solo``) is what
 makes the soft and hard time limits work, and lets the parent survive a job that kills its process.
 
 The parent process also writes a heartbeat key to Redis (``<prefix>:worker:<hostname>``, expiring
@@ -24,7 +26,7 @@ import threading  # noqa: E402
 
 import redis  # noqa: E402
 from celery import Celery  # noqa: E402
-from celery.signals import worker_ready, worker_shutdown  # noqa: E402
+from celery.signals import worker_process_init, worker_ready, worker_shutdown  # noqa: E402
 
 from service.jobs import Jobs  # noqa: E402
 from service.queue import TASK_NAME, celery_config  # noqa: E402
@@ -61,6 +63,12 @@ def _requeue_orphans(jobs: Jobs) -> None:
     """
     for job_id in jobs.orphaned():
         app.send_task(TASK_NAME, args=[job_id], queue=settings.queue)
+
+
+@worker_process_init.connect
+def _import_pipeline(**_) -> None:
+    import treeskel.io  # noqa: F401
+    import treeskel.pipeline  # noqa: F401
 
 
 @worker_ready.connect

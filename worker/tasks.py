@@ -128,6 +128,9 @@ def run_job(self, job_id: str) -> str:
         _fail(jobs, rec, token, _soft_limit_problem(), "soft-time-limit")
         return "failed"
     except Exception as err:
+        if _caused_by(err, SoftTimeLimitExceeded):
+            _fail(jobs, rec, token, _soft_limit_problem(), "soft-time-limit")
+            return "failed"
         log.exception("job %s failed outside the pipeline", job_id)
         _fail(jobs, rec, token, problem("internal-error", "Internal error", f"{type(err).__name__}: {err}", 500), "error")
         return "failed"
@@ -221,6 +224,8 @@ def _run_pipeline(jobs: Jobs, rec: dict[str, str], token: str, workdir: Path, st
     except MemoryError:
         return "failed", {"problem": problem("out-of-memory", "Out of memory", "the cloud needs more memory than this worker has", 507)}
     except Exception as err:  # a bug: fail the job with the error rather than retrying a deterministic crash
+        if _caused_by(err, SoftTimeLimitExceeded):  # a library turned the limit into its own error
+            return "failed", {"problem": _soft_limit_problem()}
         log.exception("job %s failed unexpectedly", rec["id"])
         return "failed", {"problem": problem("internal-error", "Internal error", f"{type(err).__name__}: {err}", 500)}
 
