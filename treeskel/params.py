@@ -145,6 +145,16 @@ class TrunkParams(BaseModel):
         "synthetic trees: 99 % of the true trunk points lie within 1.6-2.5 cm of their slice's radius.",
     )
     label_reach: float = Field(0.1, gt=0, le=1, description="A trunk point is relabelled only to a leading-branch point this close, m.")
+    top_label_margin: float | None = Field(
+        0.05, ge=0, le=2,
+        description="Trunk points more than this above the trunk's highest junction (along its axis) take the label of "
+        "the nearest leading-branch point within top_label_reach: the tube there holds the last scaffolds' bases, "
+        "and the graph's trunk ends at that junction (treeskel.stages.stem_labels; labels only; None: they stay trunk, "
+        "the paper's behaviour), m.",
+    )
+    top_label_reach: float = Field(
+        0.5, gt=0, le=2, description="A trunk point above the top junction is relabelled only to a leading-branch point this close, m."
+    )
     connect_gap: float = Field(
         0.1, gt=0, le=0.5,
         description="Connectivity check: trunk candidates closer than this are connected, m (the paper gives no value; "
@@ -545,7 +555,7 @@ class PipelineParams(BaseModel):
 
 
 PAPER_BEHAVIOUR = {
-    "trunk": {"crown_ring_width": 0, "refine_nodes": False, "label_margin": 0},
+    "trunk": {"crown_ring_width": 0, "refine_nodes": False, "label_margin": 0, "top_label_margin": None},
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0,

@@ -33,7 +33,7 @@ from treeskel.stages.graph import build_tree
 from treeskel.stages.halo import label_from_skeleton, sparse_halo
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
-from treeskel.stages.stem_labels import relabel_branch_bases
+from treeskel.stages.stem_labels import relabel_above_top, relabel_branch_bases, stem_top_fork
 from treeskel.stages.thin_tips import major_share, thin_tips
 from treeskel.stages.trunk import Cylinder, find_trunk
 from treeskel.stages.unsure_branches import node_confidence, typical_confidence, unsure_branches
@@ -315,6 +315,12 @@ def skeletonise(
         min_spur_length=params.graph.min_spur_length, min_spur_support=params.graph.min_spur_support,
         place_forks="arm_meeting" if params.nodes.method == "level_sets" else "parent_axis",
     )
+    if params.trunk.top_label_margin is not None and params.trunk.refine_nodes and len(nodes.trunk_chain) > 1:
+        cyl = trunk.cylinder
+        top = float((nodes.xyz[stem_top_fork(nodes.parent, nodes.in_tree, nodes.trunk_chain)] - cyl.point) @ cyl.axis)
+        sub_labels = relabel_above_top(xyz, sub_labels, cyl.point, cyl.axis, top,
+                                       margin=params.trunk.top_label_margin, reach=params.trunk.top_label_reach)
+        labels = sub_labels[inverse]
     graph, new_id = _tree_graph(pre.transform, nodes, lead, labels)
     clock.stage("leading_branches", _STAGES[3][1])
 

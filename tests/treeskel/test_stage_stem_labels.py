@@ -5,7 +5,7 @@ import pytest
 
 from treeskel import labels as L
 from treeskel.params import PipelineParams
-from treeskel.stages.stem_labels import relabel_branch_bases
+from treeskel.stages.stem_labels import relabel_above_top, relabel_branch_bases, stem_top_fork
 
 
 def _stem_with_a_scaffold(seed=0):
@@ -52,3 +52,51 @@ def test_the_parameters_are_validated_and_the_paper_keeps_the_shell():
         PipelineParams.model_validate({"trunk": {"label_margin": -0.01}})
     with pytest.raises(ValueError):
         PipelineParams.model_validate({"trunk": {"label_reach": 0}})
+
+
+def _leader_tree():
+    """A stem to z = 1.5 whose tube runs on to 1.8 around a scaffold leaving in line with it (from z 1.5)."""
+    rng = np.random.default_rng(1)
+    z = rng.uniform(0, 1.8, 20_000)
+    a = rng.uniform(0, 2 * np.pi, 20_000)
+    tube = np.c_[0.08 * np.cos(a), 0.08 * np.sin(a), z]
+    t = rng.uniform(1.8, 2.6, 4000)
+    leader = np.c_[0.05 * np.cos(t * 40), 0.05 * np.sin(t * 40), t]
+    xyz = np.vstack([tube, leader])
+    labels = np.r_[np.full(len(tube), L.TRUNK), np.full(len(leader), L.LEADING_BASE + 2)]
+    return xyz, labels
+
+
+def test_trunk_points_above_the_top_junction_go_to_the_branch_that_runs_on():
+    xyz, labels = _leader_tree()
+    axis = np.array([0, 0, 1.0])
+    out = relabel_above_top(xyz, labels, np.zeros(3), axis, 1.5, margin=0.02, reach=0.5)
+    assert (out[xyz[:, 2] > 1.52] == L.LEADING_BASE + 2).all()
+    assert (out[xyz[:, 2] <= 1.52] == labels[xyz[:, 2] <= 1.52]).all()
+    # out of reach of any branch point, or no branch at all: nothing changes
+    low = relabel_above_top(xyz, labels, np.zeros(3), axis, 0.2, margin=0.0, reach=0.3)
+    assert (low[xyz[:, 2] < 1.45] == L.TRUNK).all()
+    trunk_only = np.full(len(xyz), L.TRUNK)
+    assert np.array_equal(relabel_above_top(xyz, trunk_only, np.zeros(3), axis, 0.5, margin=0, reach=1), trunk_only)
+
+
+def _top(parent, trunk_chain):
+    return stem_top_fork(np.asarray(parent), np.ones(len(parent), bool), np.asarray(trunk_chain))
+
+
+def test_the_stem_top_is_its_highest_division():
+    # trunk 0-1-2-3; node 2 carries branch 4, the top node 3 carries only branch 5: the stem divides last at 2
+    assert _top([-1, 0, 1, 2, 2, 3], [0, 1, 2, 3]) == 2
+    # the top carries two branches: it divides there
+    assert _top([-1, 0, 1, 2, 2, 3, 3], [0, 1, 2, 3]) == 3
+    # a single branch on the whole stem: the top stays
+    assert _top([-1, 0, 1, 2], [0, 1, 2]) == 2
+
+
+def test_the_top_label_parameters_are_validated_and_the_paper_keeps_the_tube():
+    assert PipelineParams().trunk.top_label_margin == pytest.approx(0.05)
+    assert PipelineParams.paper().trunk.top_label_margin is None
+    with pytest.raises(ValueError):
+        PipelineParams.model_validate({"trunk": {"top_label_margin": -0.1}})
+    with pytest.raises(ValueError):
+        PipelineParams.model_validate({"trunk": {"top_label_reach": 0}})

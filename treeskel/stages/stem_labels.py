@@ -12,6 +12,14 @@ So a trunk point further than ``margin`` outside the radius of its nearest trunk
 across the trunk axis) takes the label of the nearest leading-branch point within ``reach``. Only
 the labels change; the point still counts for its trunk node (``n_points``, the trunk diameters).
 
+The stem's tube also runs on past the crown base: the stem tracking stops only where the scaffolds
+have clearly left (on the synthetic trees it ended 10-16 cm above the true top on most trees and
+up to 41 cm above where an occlusion hole hid the last scaffold's departure), and the slices up
+there are the bases of the last scaffolds. The graph already says so: the trunk ends at its highest
+junction, and the slices above it are folded into that node (:mod:`treeskel.stages.finish`).
+:func:`relabel_above_top` makes the labels agree with it: a trunk point more than ``margin`` above
+the top junction, along the trunk axis, takes the label of the nearest leading-branch point.
+
 Examples
 --------
 >>> import numpy as np
@@ -79,3 +87,76 @@ def relabel_branch_bases(
     hit = np.isfinite(d)
     out[trunk[outside[hit]]] = out[branch[j[hit]]]
     return out
+
+
+def relabel_above_top(
+    xyz: np.ndarray,
+    labels: np.ndarray,
+    point: np.ndarray,
+    axis: np.ndarray,
+    top: float,
+    *,
+    margin: float,
+    reach: float,
+) -> np.ndarray:
+    """Labels with the trunk points above the stem's top junction given to the leading branch beside them.
+
+    Parameters
+    ----------
+    xyz : ndarray of shape (m, 3)
+        Points, levelled frame, m.
+    labels : ndarray of shape (m,)
+        :mod:`treeskel.labels` codes.
+    point, axis : ndarray of shape (3,)
+        A point on the trunk axis and its unit direction (up).
+    top : float
+        Height of the top junction along the axis, from ``point``, m.
+    margin : float
+        Trunk points more than this above ``top`` are relabelled, m.
+    reach : float
+        Only to a leading-branch point at most this far away, m.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> xyz = np.array([[0.0, 0, 1.0], [0.0, 0, 1.2], [0.1, 0, 1.3]])
+    >>> relabel_above_top(xyz, np.array([2, 2, 12]), np.zeros(3), np.array([0, 0, 1.0]), 1.1,
+    ...                   margin=0.0, reach=0.5).tolist()
+    [2, 12, 12]
+    """
+    out = np.asarray(labels).copy()
+    trunk = np.flatnonzero(out == L.TRUNK)
+    branch = np.flatnonzero(out >= L.LEADING_BASE)
+    if len(trunk) == 0 or len(branch) == 0:
+        return out
+    height = (xyz[trunk] - np.asarray(point, float)) @ (np.asarray(axis, float) / np.linalg.norm(axis))
+    above = trunk[height > top + margin]
+    if len(above) == 0:
+        return out
+    d, j = cKDTree(xyz[branch]).query(xyz[above], distance_upper_bound=reach)
+    hit = np.isfinite(d)
+    out[above[hit]] = out[branch[j[hit]]]
+    return out
+
+
+def stem_top_fork(parent: np.ndarray, in_tree: np.ndarray, trunk_chain: np.ndarray) -> int:
+    """The highest trunk node where the stem still divides.
+
+    The trunk chain ends at the highest junction; when that junction carries a single branch, the
+    stem does not divide there: it runs on as that branch (a scaffold leaving in line with the stem,
+    whose base the trunk's tube took in), and the stem's real top is the junction below.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> # trunk 0-1-2-3: node 2 carries branch 4, the top node 3 only branch 5
+    >>> stem_top_fork(np.array([-1, 0, 1, 2, 2, 3]), np.ones(6, bool), np.array([0, 1, 2, 3]))
+    2
+    """
+    chain = np.asarray(trunk_chain)
+    children = np.bincount(parent[in_tree & (parent >= 0)], minlength=len(parent))
+    if children[chain[-1]] == 1:
+        below = [int(v) for v in chain[:-1] if children[v] >= 2]  # a trunk node with a branch and the stem above
+        if below:
+            return below[-1]
+    return int(chain[-1])
