@@ -25,8 +25,9 @@ demo: models
 		--labels $(OUT)/labels.npy --truth-labels $(EXAMPLE).truth/labels.npz \
 		--skeleton-reference $(EXAMPLE).truth/skeleton.json
 
+# One test process per core (at most 4): the worker and service tests spend most of their time waiting.
 test: models
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --maxprocesses 4
 
 openapi: setup
 	$(BIN)/python -m service.openapi_export openapi/openapi.json

@@ -79,6 +79,11 @@ class BranchClassifierParams(BaseModel):
     n_estimators: int = Field(200, ge=1, le=2000, description="Random-forest trees (paper: 200).")
     max_depth: int | None = Field(30, ge=1, le=200, description="Maximum tree depth (paper: 30).")
     min_samples_split: int = Field(10, ge=2, le=10000, description="Minimum samples to split a node (paper: 10).")
+    max_samples: float | None = Field(
+        None, gt=0, le=1,
+        description="Share of the training rows each tree's bootstrap sample draws (None: as many as there are rows, "
+        "scikit-learn's default; the paper does not say).",
+    )
     radii: tuple[float, float, float, float] = Field(
         (0.02, 0.04, 0.08, 0.15), description="Feature search radii, m (paper Table 1: 2, 4, 8, 15 cm)."
     )

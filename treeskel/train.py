@@ -14,13 +14,16 @@ A role the clouds cannot teach (no ground points, no colour) is trained on synth
 model's metadata says so.
 
 Rows per tree and role are capped (``rows_per_tree``) so training time does not grow with the point
-count; the same rows come out for the same inputs and seed.
+count; the same rows come out for the same inputs and seed. Making a synthetic tree and its rows is
+mostly single-threaded, so the trees are made in parallel processes (one per core); each tree's rows
+depend on its seed alone, so the models are the same whatever the number of processes.
 """
 
 from __future__ import annotations
 
+import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -177,6 +180,32 @@ def context_training_rows(tables: list[BranchVoxels], params: PipelineParams, se
     return np.concatenate(X), np.concatenate([t.y[t.pick] for t in tables]), typical
 
 
+def _one_synthetic(s: int, tree_points: tuple[int, int], params: PipelineParams, seed: int, rows_per_tree: int):
+    cloud, truth = synthetic_tree(s, tree_points)
+    taught, voxels = training_rows(cloud, truth, params, seed + s, rows_per_tree, with_voxels=True)
+    return s, len(cloud), taught, voxels
+
+
+def _synthetic_rows(seeds, tree_points, params, seed, rows_per_tree, n_jobs) -> Iterator[tuple]:
+    """``(seed, points, rows, voxels)`` of every synthetic training tree, in seed order.
+
+    Several trees are made at once in spawned processes (never forked: the parent may already run
+    OpenMP threads); a handful of trees is made here, where starting processes would cost more.
+    """
+    workers = min(len(seeds), os.cpu_count() or 1) if n_jobs < 0 else min(len(seeds), n_jobs)
+    if workers < 2 or len(seeds) < 4:
+        for s in seeds:
+            yield _one_synthetic(s, tree_points, params, seed, rows_per_tree)
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    from functools import partial
+
+    job = partial(_one_synthetic, tree_points=tree_points, params=params, seed=seed, rows_per_tree=rows_per_tree)
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield from pool.map(job, seeds)
+
+
 def _forest(role: str, params: PipelineParams, seed: int, n_jobs: int):
     from sklearn.ensemble import RandomForestClassifier
 
@@ -184,7 +213,7 @@ def _forest(role: str, params: PipelineParams, seed: int, n_jobs: int):
         b = params.branches
         return RandomForestClassifier(
             n_estimators=b.n_estimators, max_depth=b.max_depth, min_samples_split=b.min_samples_split,
-            random_state=seed, n_jobs=n_jobs,
+            max_samples=b.max_samples, random_state=seed, n_jobs=n_jobs,
         )
     p = params.ground_filter if role == "ground" else params.colour_noise
     return RandomForestClassifier(
@@ -261,16 +290,14 @@ def train(
         raise ParameterError(
             f"training seeds reach {max(seeds)}; synthetic seeds from {FIRST_EVALUATION_SEED} on are for evaluation"
         )
-    for s in seeds if missing else ():
-        cloud, truth = synthetic_tree(s, tree_points)
-        taught, voxels = training_rows(cloud, truth, params, seed + s, rows_per_tree, with_voxels=True)
+    for s, n_points, taught, voxels in _synthetic_rows(seeds if missing else [], tree_points, params, seed, rows_per_tree, n_jobs):
         for role, r in taught.items():
             if role in missing:
                 rows[role].append(r)
                 sources.setdefault(role, "synthetic")
         if "branches" in missing and voxels is not None:
             tables.append(voxels)
-        say(f"rows from synthetic tree {s} ({len(cloud)} points)")
+        say(f"rows from synthetic tree {s} ({n_points} points)")
     extra: dict[str, dict] = {r: {} for r in ROLES}
     if tables:
         Xc, yc, typical = context_training_rows(tables, params, seed, n_jobs)

@@ -42,6 +42,7 @@ def make_forest(params: BranchClassifierParams | None = None, seed: int = 0, n_j
         n_estimators=params.n_estimators,
         max_depth=params.max_depth,
         min_samples_split=params.min_samples_split,
+        max_samples=params.max_samples,
         random_state=seed,
         n_jobs=n_jobs,
     )
