@@ -169,3 +169,17 @@ def test_models_without_a_context_forest_or_for_other_radii_are_unusable(trained
     with pytest.raises(ParameterError, match="context-radii"):
         args.func(args)
     assert p.parse_args(["train", "--context-radii", "none"]).context_radii == ()
+
+
+def test_synthetic_trees_made_in_parallel_give_the_rows_made_in_turn():
+    from treeskel.train import _synthetic_rows
+
+    seeds, points, params = [5, 6, 7, 8], (20_000, 25_000), PipelineParams()
+    serial = list(_synthetic_rows(seeds, points, params, 0, 500, n_jobs=1))
+    parallel = list(_synthetic_rows(seeds, points, params, 0, 500, n_jobs=2))
+    assert [r[0] for r in parallel] == seeds
+    for (s1, n1, rows1, vox1), (s2, n2, rows2, vox2) in zip(serial, parallel, strict=True):
+        assert (s1, n1) == (s2, n2) and rows1.keys() == rows2.keys()
+        for role in rows1:
+            assert np.array_equal(rows1[role][0], rows2[role][0]) and np.array_equal(rows1[role][1], rows2[role][1])
+        assert np.array_equal(vox1.X, vox2.X)
