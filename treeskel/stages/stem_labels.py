@@ -80,12 +80,16 @@ def relabel_branch_bases(
     _, s = cKDTree(centres).query(xyz[trunk])
     rel = xyz[trunk] - centres[s]
     across = np.linalg.norm(rel - (rel @ axis)[:, None] * axis, axis=1)
-    outside = np.flatnonzero(across - radii[s] > margin)
-    if len(outside) == 0:
+    return _take_nearest_branch(xyz, out, trunk[across - radii[s] > margin], branch, reach)
+
+
+def _take_nearest_branch(xyz, out, points, branch, reach) -> np.ndarray:
+    """``out`` with each of ``points`` given the label of its nearest ``branch`` point within ``reach``."""
+    if len(points) == 0:
         return out
-    d, j = cKDTree(xyz[branch]).query(xyz[trunk[outside]], distance_upper_bound=reach)
+    d, j = cKDTree(xyz[branch]).query(xyz[points], distance_upper_bound=reach)
     hit = np.isfinite(d)
-    out[trunk[outside[hit]]] = out[branch[j[hit]]]
+    out[points[hit]] = out[branch[j[hit]]]
     return out
 
 
@@ -130,13 +134,7 @@ def relabel_above_top(
     if len(trunk) == 0 or len(branch) == 0:
         return out
     height = (xyz[trunk] - np.asarray(point, float)) @ (np.asarray(axis, float) / np.linalg.norm(axis))
-    above = trunk[height > top + margin]
-    if len(above) == 0:
-        return out
-    d, j = cKDTree(xyz[branch]).query(xyz[above], distance_upper_bound=reach)
-    hit = np.isfinite(d)
-    out[above[hit]] = out[branch[j[hit]]]
-    return out
+    return _take_nearest_branch(xyz, out, trunk[height > top + margin], branch, reach)
 
 
 def stem_top_fork(parent: np.ndarray, in_tree: np.ndarray, trunk_chain: np.ndarray) -> int:
