@@ -302,7 +302,6 @@ def skeletonise(
     sub_labels = relabel_branch_bases(xyz, sub_labels, trunk.centres, trunk.radii, trunk.cylinder.axis,
                                       margin=params.trunk.label_margin, reach=params.trunk.label_reach)
     sub_labels = label_from_skeleton(xyz, halo, sub_labels, node_of_sub >= 0, graph_params.max_gap, L.NOISE)
-    labels = sub_labels[inverse]
 
     # Stub nodes are folded into their trunk node: their points count there.
     node_of_sub = np.where((node_of_sub >= 0) & stub[np.maximum(node_of_sub, 0)], lead.trunk_stub[np.maximum(node_of_sub, 0)], node_of_sub)
@@ -320,7 +319,7 @@ def skeletonise(
         top = float((nodes.xyz[stem_top_fork(nodes.parent, nodes.in_tree, nodes.trunk_chain)] - cyl.point) @ cyl.axis)
         sub_labels = relabel_above_top(xyz, sub_labels, cyl.point, cyl.axis, top,
                                        margin=params.trunk.top_label_margin, reach=params.trunk.top_label_reach)
-        labels = sub_labels[inverse]
+    labels = sub_labels[inverse]
     graph, new_id = _tree_graph(pre.transform, nodes, lead, labels)
     clock.stage("leading_branches", _STAGES[3][1])
 

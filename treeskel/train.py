@@ -210,11 +210,9 @@ def _forest(role: str, params: PipelineParams, seed: int, n_jobs: int):
     from sklearn.ensemble import RandomForestClassifier
 
     if role == "branches":
-        b = params.branches
-        return RandomForestClassifier(
-            n_estimators=b.n_estimators, max_depth=b.max_depth, min_samples_split=b.min_samples_split,
-            max_samples=b.max_samples, random_state=seed, n_jobs=n_jobs,
-        )
+        from treeskel.stages.branch_classifier import make_forest
+
+        return make_forest(params.branches, seed, n_jobs)
     p = params.ground_filter if role == "ground" else params.colour_noise
     return RandomForestClassifier(
         n_estimators=p.n_estimators, max_depth=p.max_depth, min_samples_leaf=2, random_state=seed, n_jobs=n_jobs
