@@ -144,10 +144,11 @@ class TrunkParams(BaseModel):
     slice_factor: float = Field(0.5, gt=0, le=5, description="Slice height as a fraction of the cylinder diameter (paper: half).")
     label_margin: float = Field(
         0.01, ge=0, le=1,
-        description="Trunk points (of the cylinder's shell and of stub nodes) more than this outside the radius of their "
-        "trunk slice take the label of the nearest leading-branch point: they are the bases of the branches leaving "
-        "the stem (treeskel.stages.stem_labels; labels only; 0: all stay trunk, the paper's behaviour), m. Held-out "
-        "synthetic trees: 99 % of the true trunk points lie within 1.6-2.5 cm of their slice's radius.",
+        description="Trunk points (of the cylinder's shell and of stub nodes) more than this outside the stem's radius at "
+        "their trunk slice (the smallest fitted radius of the slice and the slices next to it: a branch leaving a slice "
+        "widens its circle) take the label of the nearest leading-branch point: they are the bases of the branches "
+        "leaving the stem (treeskel.stages.stem_labels; labels only; 0: all stay trunk, the paper's behaviour), m. "
+        "Held-out synthetic trees: 99 % of the true trunk points lie within 1.6-2.5 cm of their slice's radius.",
     )
     label_reach: float = Field(0.1, gt=0, le=1, description="A trunk point is relabelled only to a leading-branch point this close, m.")
     top_label_margin: float | None = Field(

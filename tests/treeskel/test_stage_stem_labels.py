@@ -37,6 +37,20 @@ def test_the_base_of_a_scaffold_inside_the_trunk_shell_goes_to_the_scaffold():
     assert (out[labels != L.TRUNK] == labels[labels != L.TRUNK]).all()  # only trunk points change
 
 
+def test_a_slice_widened_by_the_branch_leaving_it_does_not_hide_the_branch_base():
+    # The slice the scaffold leaves from fits 3 cm wider than the stem; its neighbours fit the bark.
+    xyz, labels, truth, centres, radii = _stem_with_a_scaffold()
+    widened = radii.copy()
+    widened[20] = 0.13  # the slice at z = 1.0-1.05 m
+    out = relabel_branch_bases(xyz, labels, centres, widened, np.array([0, 0, 1.0]), margin=0.01, reach=0.1)
+    base = (truth == L.LEADING_BASE + 1) & (labels == L.TRUNK) & (np.hypot(xyz[:, 0], xyz[:, 1]) > 0.11)
+    assert (out[base] == L.LEADING_BASE + 1).all()
+    assert (out[truth == L.TRUNK] == L.TRUNK).mean() > 0.999
+    # every slice wide (a thicker stem than fitted anywhere): the same points stay trunk
+    wide = relabel_branch_bases(xyz, labels, centres, np.full(30, 0.13), np.array([0, 0, 1.0]), margin=0.01, reach=0.1)
+    assert (wide[base & (np.hypot(xyz[:, 0], xyz[:, 1]) < 0.14)] == L.TRUNK).all()
+
+
 def test_margin_zero_and_no_branch_in_reach_keep_the_labels():
     xyz, labels, truth, centres, radii = _stem_with_a_scaffold()
     axis = np.array([0, 0, 1.0])

@@ -8,9 +8,13 @@ points were leading-branch points labelled trunk, the largest single loss of poi
 the branch numbering; half of them lie more than 1-3 cm outside the radius of their trunk slice,
 where 99 % of the true trunk points lie within 1.6-2.5 cm of it.
 
-So a trunk point further than ``margin`` outside the radius of its nearest trunk slice (measured
-across the trunk axis) takes the label of the nearest leading-branch point within ``reach``. Only
-the labels change; the point still counts for its trunk node (``n_points``, the trunk diameters).
+So a trunk point further than ``margin`` outside the stem's radius at its nearest trunk slice
+(measured across the trunk axis) takes the label of the nearest leading-branch point within
+``reach``. The stem's radius there is the smallest fitted radius of that slice and the slices next
+to it: a scaffold leaving within a slice widens that slice's fitted circle by a centimetre or more,
+and its base points would hide inside it (on the synthetic trees, half of the leading-branch points
+still labelled trunk lay 1-3 cm outside the true bark). Only the labels change; the point still
+counts for its trunk node (``n_points``, the trunk diameters).
 
 The stem's tube also runs on past the crown base: the stem tracking stops only where the scaffolds
 have clearly left (on the synthetic trees it ended 10-16 cm above the true top on most trees and
@@ -34,6 +38,7 @@ Examples
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import minimum_filter1d
 from scipy.spatial import cKDTree
 
 from treeskel import labels as L
@@ -58,11 +63,12 @@ def relabel_branch_bases(
     labels : ndarray of shape (m,)
         :mod:`treeskel.labels` codes; trunk points are ``L.TRUNK``.
     centres, radii : ndarray of shape (t, 3) and (t,)
-        Trunk slice centres and radii.
+        Trunk slice centres and fitted radii, bottom to top.
     axis : ndarray of shape (3,)
         Unit direction of the trunk axis.
     margin : float
-        Trunk points more than this outside their slice's radius are relabelled, m; 0 keeps all.
+        Trunk points more than this outside the stem's radius at their slice (the smallest of its
+        radius and its neighbours') are relabelled, m; 0 keeps all.
     reach : float
         Only to a leading-branch point at most this far away, m.
 
@@ -80,7 +86,8 @@ def relabel_branch_bases(
     _, s = cKDTree(centres).query(xyz[trunk])
     rel = xyz[trunk] - centres[s]
     across = np.linalg.norm(rel - (rel @ axis)[:, None] * axis, axis=1)
-    return _take_nearest_branch(xyz, out, trunk[across - radii[s] > margin], branch, reach)
+    stem = minimum_filter1d(np.asarray(radii, float), size=3, mode="nearest")
+    return _take_nearest_branch(xyz, out, trunk[across - stem[s] > margin], branch, reach)
 
 
 def _take_nearest_branch(xyz, out, points, branch, reach) -> np.ndarray:
