@@ -240,6 +240,22 @@ class NodeParams(BaseModel):
     )
     level_neighbours: int = Field(10, ge=2, le=64, description="With 'level_sets': neighbours linked per point.")
     level_min_points: int = Field(10, ge=1, le=10_000, description="With 'level_sets': smaller pieces join the nearest piece.")
+    recentre: bool = Field(
+        True,
+        description="Move each branch node inside a chain to the centre of a robust circle fitted to its points across "
+        "the local axis, so nodes sit on the axis where the bark is seen from one side or has holes "
+        "(treeskel/stages/recentre.py); False: the cluster mean, the paper.",
+    )
+    recentre_span: float = Field(
+        0.1, gt=0, le=1,
+        description="With recentre: a node's local axis is the line through the chain nodes about this far up and down "
+        "from it, m.",
+    )
+    recentre_min_coverage_deg: float = Field(
+        90.0, ge=0, le=360,
+        description="With recentre: a node moves only when its fitted circle's inliers cover at least this much of the "
+        "circumference, degrees.",
+    )
     halo_ratio: float = Field(
         1.5, ge=0, le=10,
         description="Major points whose mean distance to their halo_neighbours nearest wood points is over this times "
@@ -562,7 +578,8 @@ class PipelineParams(BaseModel):
 
 PAPER_BEHAVIOUR = {
     "trunk": {"crown_ring_width": 0, "refine_nodes": False, "label_margin": 0, "top_label_margin": None},
-    "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0},
+    "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0,
+              "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0,
               "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0},

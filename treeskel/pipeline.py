@@ -33,6 +33,7 @@ from treeskel.stages.graph import build_tree
 from treeskel.stages.halo import label_from_skeleton, sparse_halo
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
+from treeskel.stages.recentre import recentre_nodes
 from treeskel.stages.stem_labels import relabel_above_top, relabel_branch_bases, stem_top_fork
 from treeskel.stages.thin_tips import major_share, thin_tips
 from treeskel.stages.trunk import Cylinder, find_trunk
@@ -308,6 +309,11 @@ def skeletonise(
     node_of_input = node_of_sub[inverse]
     input_points = np.bincount(node_of_input[node_of_input >= 0], minlength=len(centres))
     radii = np.concatenate([trunk.radii, _cluster_radii(xyz[branch_idx], clusters.cluster_of_point, clusters.n_clusters)])
+    if node_params.recentre:
+        branch_nodes = np.full(len(xyz), -1, np.int64)
+        branch_nodes[branch_idx] = node_of_sub[branch_idx]
+        centres, _ = recentre_nodes(centres, xyz, branch_nodes, lead.parent, tree.reached & ~stub, n_trunk,
+                                    span=node_params.recentre_span, min_coverage_deg=node_params.recentre_min_coverage_deg)
     nodes = finish_nodes(
         trunk, clusters, centres, lead.parent, tree.reached & ~stub, lead, radii, input_points,
         refine_trunk=params.trunk.refine_nodes, tip_nodes=params.graph.tip_nodes,
