@@ -18,6 +18,9 @@ fork-only reference graph and its true labels, in these settings:
 - ``full-nocontext``: the full pipeline with the first branch forest's call standing (no context
   forest, ``branches.context_radii = ()``; not run unless asked for): the gain of
   :mod:`treeskel.stages.branch_context`.
+- ``oracle-norecentre``, ``full-norecentre``: branch nodes left at their slice's mean instead of moved onto
+  the axis by a circle fit (``nodes.recentre = False``; not run unless asked for): the gain of
+  :mod:`treeskel.stages.recentre`.
 - ``oracle-nocontacts``, ``full-nocontacts``: without hanging branches split at a contact back from
   their base (``graph.contact_tip_gap = 0``; not run unless asked for): the gain of
   :mod:`treeskel.stages.contacts`.
@@ -25,7 +28,7 @@ fork-only reference graph and its true labels, in these settings:
 Usage::
 
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
-        full-nocontext,oracle-nocontacts,full-nocontacts]
+        full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -110,6 +113,8 @@ def main(argv=None) -> int:
               "full-nocontext": PipelineParams.model_validate({"branches": {"context_radii": []}}),
               "oracle-nocontacts": PipelineParams.model_validate({"graph": {"contact_tip_gap": 0}}),
               "full-nocontacts": PipelineParams.model_validate({"graph": {"contact_tip_gap": 0}}),
+              "oracle-norecentre": PipelineParams.model_validate({"nodes": {"recentre": False}}),
+              "full-norecentre": PipelineParams.model_validate({"nodes": {"recentre": False}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
     for seed, n, tilt, hole, colour in TREES[: args.trees]:
