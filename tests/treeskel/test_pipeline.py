@@ -48,6 +48,35 @@ def test_improvements_beat_the_paper_setting(small_tree):
     assert scores[1][0] > scores[0][0] and scores[1][1] > scores[0][1]
 
 
+def _off_axis(graph, skeleton) -> np.ndarray:
+    """Distance of every graph branch node inside a chain to the nearest true skeleton edge, m."""
+    index = {n.id: i for i, n in enumerate(skeleton.nodes)}
+    xyz = np.array([n.xyz for n in skeleton.nodes])
+    a = np.array([xyz[index[e.source]] for e in skeleton.edges])
+    ab = np.array([xyz[index[e.target]] for e in skeleton.edges]) - a
+    degree: dict[int, int] = {}
+    for e in graph.edges:
+        degree[e.source] = degree.get(e.source, 0) + 1
+        degree[e.target] = degree.get(e.target, 0) + 1
+    out = []
+    for n in graph.nodes:
+        if n.kind == "branch" and degree.get(n.id) == 2:
+            t = np.clip(((np.array(n.xyz) - a) * ab).sum(1) / (ab * ab).sum(1), 0, 1)
+            out.append(np.linalg.norm(a + t[:, None] * ab - n.xyz, axis=1).min())
+    return np.asarray(out)
+
+
+@pytest.mark.slow
+def test_branch_nodes_sit_nearer_the_axis_when_recentred():
+    # Half the bark in holes: slice means drift towards the seen side.
+    tree = make_tree(SynthParams(seed=1002, n_points=60_000, hole_rate=0.5))
+    pre = oracle_preprocess(tree)
+    on = _off_axis(skeletonise(tree.cloud, pre).graph, tree.skeleton)
+    off = _off_axis(skeletonise(tree.cloud, pre, PipelineParams(nodes={"recentre": False})).graph, tree.skeleton)
+    assert np.median(on) < 0.7 * np.median(off)
+    assert np.percentile(on, 90) < 0.7 * np.percentile(off, 90)
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(MODELS_PROBLEM is not None, reason=str(MODELS_PROBLEM))
 def test_full_pipeline_with_default_models(small_tree):
