@@ -310,9 +310,7 @@ def skeletonise(
     input_points = np.bincount(node_of_input[node_of_input >= 0], minlength=len(centres))
     radii = np.concatenate([trunk.radii, _cluster_radii(xyz[branch_idx], clusters.cluster_of_point, clusters.n_clusters)])
     if node_params.recentre:
-        branch_nodes = np.full(len(xyz), -1, np.int64)
-        branch_nodes[branch_idx] = node_of_sub[branch_idx]
-        centres, _ = recentre_nodes(centres, xyz, branch_nodes, lead.parent, tree.reached & ~stub, n_trunk,
+        centres, _ = recentre_nodes(centres, xyz, node_of_sub, lead.parent, tree.reached & ~stub, n_trunk,
                                     span=node_params.recentre_span, min_coverage_deg=node_params.recentre_min_coverage_deg)
     nodes = finish_nodes(
         trunk, clusters, centres, lead.parent, tree.reached & ~stub, lead, radii, input_points,

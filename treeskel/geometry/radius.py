@@ -39,6 +39,15 @@ def node_axes(topo: Topology, span: float) -> np.ndarray:
     return axes
 
 
+def points_by_node(xyz: np.ndarray, node_of_point: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The points grouped by node: node k's points are ``pts[bounds[k]:bounds[k + 1]]`` (input order
+    within a node); points of node -1 are left out."""
+    valid = node_of_point >= 0
+    order = np.argsort(node_of_point[valid], kind="stable")
+    bounds = np.searchsorted(node_of_point[valid][order], np.arange(n + 1))
+    return xyz[valid][order], bounds
+
+
 def fit_node_radii(
     topo: Topology,
     xyz: np.ndarray,
@@ -59,11 +68,7 @@ def fit_node_radii(
     radius = np.full(n, np.nan)
     weight = np.zeros(n)
     axes = node_axes(topo, axis_span)
-    valid = node_of_point >= 0
-    order = np.argsort(node_of_point[valid], kind="stable")
-    pts = xyz[valid][order]
-    owner = node_of_point[valid][order]
-    bounds = np.searchsorted(owner, np.arange(n + 1))
+    pts, bounds = points_by_node(xyz, node_of_point, n)
     for k in range(n):
         p = pts[bounds[k] : bounds[k + 1]]
         if len(p) < min_points:

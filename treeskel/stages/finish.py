@@ -19,7 +19,7 @@ import numpy as np
 
 from treeskel.geometry.support import support, typical_support
 from treeskel.stages.branch_nodes import BranchClusters
-from treeskel.stages.leading import LeadingBranches, depth_order
+from treeskel.stages.leading import LeadingBranches, children_lists, depth_order
 from treeskel.stages.trunk import Trunk, junction_height
 
 _DIRECTION_LENGTH = 0.25  # m of a branch used for its direction at the junction
@@ -129,10 +129,7 @@ def finish_nodes(
         poly_t = np.concatenate([[t_foot], t_slice])
         poly_xyz = np.vstack([trunk.foot, trunk.centres])
         poly_r = np.concatenate([[trunk.radii[0]], trunk.radii])
-        members = in_tree & ~is_trunk
-        children = [[] for _ in range(n)]
-        for c in np.nonzero(members & (parent >= 0))[0]:
-            children[parent[c]].append(int(c))
+        children = children_lists(parent, in_tree & ~is_trunk)
         height = (trunk.top - t_foot) / n_trunk  # the slice height
         junctions: list[tuple[float, int]] = []
         for b in lead.base_nodes:
@@ -221,10 +218,7 @@ def _closest_on_first(p, u, q, v):
 
 def _walkers(parent, in_tree, is_trunk, points):
     """Children lists, and the steps to a node's heaviest child (by points carried) and to its parent (None at an end)."""
-    members = in_tree & (parent >= 0)
-    children = [[] for _ in range(len(parent))]
-    for c in np.nonzero(members)[0]:
-        children[parent[c]].append(int(c))
+    children = children_lists(parent, in_tree)
     weight = points.astype(float).copy()
     for v in depth_order(parent, in_tree & ~is_trunk)[::-1]:
         if parent[v] >= 0:

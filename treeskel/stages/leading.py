@@ -223,13 +223,10 @@ def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, s
     trunk and the fork's children hang from the top slice. Repeated, so a stem that sheds its
     scaffolds one by one above the last slice is followed to its end. Returns the highest such fork or -1.
     """
-    n = len(parent)
     best = -1
     for _ in range(32):
         members = branch & (trunk_stub < 0)
-        kids = [[] for _ in range(n)]
-        for c in np.nonzero(members & (parent >= 0))[0]:
-            kids[parent[c]].append(int(c))
+        kids = children_lists(parent, members)
         weight = node_points.astype(float).copy()
         for v in depth_order(parent, members)[::-1]:
             if parent[v] >= n_trunk:

@@ -20,19 +20,14 @@ from __future__ import annotations
 import numpy as np
 
 from treeskel.geometry.circle import fit_circle, plane_basis
+from treeskel.geometry.radius import points_by_node
+from treeskel.stages.leading import children_lists
 
 #: A fitted centre further than this many fitted radii from the node's mean is a fit to something
 #: else than the branch's own bark (a neighbouring shoot, a piece of the next branch).
 MAX_SHIFT_RADII = 1.5
 #: Fewer points than this in a node make no circle worth trusting.
 MIN_POINTS = 12
-
-
-def _children(parent: np.ndarray, reached: np.ndarray) -> list[list[int]]:
-    kids: list[list[int]] = [[] for _ in range(len(parent))]
-    for c in np.flatnonzero(reached & (parent >= 0)):
-        kids[parent[c]].append(int(c))
-    return kids
 
 
 def _local_axis(v: int, centres: np.ndarray, parent: np.ndarray, kids: list[list[int]], span: float) -> np.ndarray | None:
@@ -106,12 +101,8 @@ def recentre_nodes(
     centres = np.asarray(centres, float)
     out = centres.copy()
     n = len(centres)
-    kids = _children(parent, reached)
-    valid = node_of_point >= 0
-    owner = node_of_point[valid]
-    order = np.argsort(owner, kind="stable")
-    pts = np.asarray(xyz, float)[valid][order]
-    bounds = np.searchsorted(owner[order], np.arange(n + 1))
+    kids = children_lists(parent, reached)
+    pts, bounds = points_by_node(np.asarray(xyz, float), node_of_point, n)
     moved = 0
     for v in range(n_trunk, n):
         if not reached[v] or parent[v] < 0 or len(kids[v]) != 1:
