@@ -106,6 +106,13 @@ class BranchClassifierParams(BaseModel):
         "major, maximum) before the final call, m; the context model is trained for these radii. Empty: the first "
         "forest's call stands (paper).",
     )
+    context_gate_slack: float = Field(
+        2.0, ge=1, le=100,
+        description="The context forest runs on a cloud when the first forest's typical uncertainty there (1 minus its "
+        "typical confidence) is at most this many times that on the least sure tree the context model learnt from; "
+        "otherwise the first call stands and the result says why. 1: only clouds the first forest is as sure of as of "
+        "every training tree (a held-out synthetic tree fell short of that by 0.001 and lost 15 points of edges).",
+    )
 
     @field_validator("context_radii")
     @classmethod

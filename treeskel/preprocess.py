@@ -221,14 +221,16 @@ def run(
     finished("features")
 
     floor = float(models.branch_context.metadata.get("min_typical_confidence", 0.0))
+    gate = branch_context.confidence_gate(floor, bp.context_gate_slack)
     call = branch_context.classify(
-        models.branches.estimator, models.branch_context.estimator, X, xyz[tree], bp.predict_voxel, bp.context_radii, floor
+        models.branches.estimator, models.branch_context.estimator, X, xyz[tree], bp.predict_voxel, bp.context_radii, gate
     )
     major, probability = call.major, call.probability
     if bp.context_radii and not call.context_applied and len(tree):
         warnings.append(
             f"branch context not applied: the branch forest is less sure of this cloud (typical confidence "
-            f"{call.typical:.3f}) than of any tree the context model learnt from ({floor:.3f})"
+            f"{call.typical:.3f}) than the context model allows ({gate:.3f}: its least sure training tree "
+            f"({floor:.3f}) with {bp.context_gate_slack:g} times the uncertainty)"
         )
     labels[tree[~major]] = L.MINOR
     major_probability = np.ones(len(xyz))

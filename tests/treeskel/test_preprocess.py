@@ -8,6 +8,7 @@ from treeskel import modelstore, preprocess
 from treeskel.cloud import Cloud
 from treeskel.errors import ModelError, PipelineError
 from treeskel.params import PipelineParams
+from treeskel.stages import branch_context
 from treeskel.train import synthetic_tree, train
 
 SMALL = PipelineParams.model_validate(
@@ -95,6 +96,30 @@ def test_the_context_forest_runs_only_on_clouds_like_its_training_trees(models, 
     (why,) = [w for w in skipped.warnings if "branch context" in w]
     assert "not applied" in why and "(1.010)" in why
 
+
+
+def test_the_context_forest_still_runs_on_a_cloud_a_little_less_sure_than_its_training_trees(models, tree, monkeypatch):
+    cloud, _ = tree
+    # 4 mm of jitter: a scan noisier than the training trees, of which the first forest is less sure
+    noisy = Cloud(cloud.xyz + 0.004 * np.random.default_rng(0).standard_normal(cloud.xyz.shape), cloud.rgb)
+    seen = []
+    real = branch_context.typical_confidence
+    monkeypatch.setattr(branch_context, "typical_confidence", lambda p, n: seen.append(real(p, n)) or seen[-1])
+    preprocess.run(noisy, SMALL, models)
+    typical = seen[-1]
+    assert 0.5 < typical < 0.9999
+    # the least sure training tree was surer than this cloud, by less than the slack allows
+    meta = {**models.branch_context.metadata, "min_typical_confidence": 1 - (1 - typical) / 1.5}
+    near = modelstore.StoredModel(models.branch_context.estimator, models.branch_context.info,
+                                  models.branch_context.feature_names, meta)  # fmt: skip
+    near_set = modelstore.ModelSet(models.ground, models.colour_noise, models.branches, near)
+    ran = preprocess.run(noisy, SMALL, near_set)
+    assert not [w for w in ran.warnings if "branch context" in w]
+    no_slack = SMALL.model_copy(update={"branches": SMALL.branches.model_copy(update={"context_gate_slack": 1.0})})
+    refused = preprocess.run(noisy, no_slack, near_set)
+    (why,) = [w for w in refused.warnings if "branch context" in w]
+    assert "not applied" in why and "1 times" in why
+    assert not np.array_equal(refused.labels, ran.labels)
 
 def test_a_lawn_without_a_tree_is_preprocessed_without_error(models):
     # everything the ground filter takes: no wood reaches the branch forests (the pipeline then

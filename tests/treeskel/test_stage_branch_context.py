@@ -2,11 +2,19 @@
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from treeskel.params import BranchClassifierParams, PipelineParams
 from treeskel.stages import branch_context
 from treeskel.stages.branch_classifier import classify_with_probability, make_forest, voxel_rows
-from treeskel.stages.branch_context import classify, context_features, context_names, context_rows, typical_confidence
+from treeskel.stages.branch_context import (
+    classify,
+    confidence_gate,
+    context_features,
+    context_names,
+    context_rows,
+    typical_confidence,
+)
 
 
 def _brute(xyz, n, p, r):
@@ -116,3 +124,20 @@ def test_no_wood_at_all_is_an_empty_call_not_a_crash():
     for voxel in (0.0, 0.02):
         call = classify(first, first, np.zeros((0, 1)), np.zeros((0, 3)), voxel, (0.05,))
         assert call.major.shape == call.probability.shape == (0,) and not call.context_applied
+
+
+def test_the_gate_allows_a_multiple_of_the_least_sure_training_trees_uncertainty():
+    assert confidence_gate(0.995, 1.0) == pytest.approx(0.995, abs=1e-12)
+    assert confidence_gate(0.995, 2.0) == pytest.approx(0.99, abs=1e-12)
+    assert confidence_gate(0.999, 10.0) == pytest.approx(0.99, abs=1e-12)
+    # real clouds (0.5-0.95 here) stay out at the default slack, a synthetic tree at 0.994 gets in
+    gate = confidence_gate(0.99498, PipelineParams().branches.context_gate_slack)
+    assert 0.95 < gate <= 0.994
+    # a model without a recorded floor gates nothing
+    assert confidence_gate(0.0, 2.0) == 0.0
+
+
+@pytest.mark.parametrize("slack", [0.5, 0, 101])
+def test_the_slack_is_validated(slack):
+    with pytest.raises(ValidationError):
+        PipelineParams.model_validate({"branches": {"context_gate_slack": slack}})

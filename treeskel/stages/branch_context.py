@@ -17,9 +17,10 @@ What the context forest learnt holds only for first-forest outputs like those it
 real bark the synthetic-trained first forest is far less sure of itself (the median probability of
 its major calls is 0.5-0.95 on the real clouds of ``../shared/data``, 0.97-1.0 on synthetic trees),
 and there the context forest, having only ever seen such middling neighbourhoods around shoots,
-turned most of the wood minor. So it runs only when the cloud's :func:`typical_confidence` is at
-least the lowest one among its training trees (recorded in the model's metadata); otherwise the
-first call stands and the result says why.
+turned most of the wood minor. So it runs only when the cloud's :func:`typical_confidence` is
+close enough to the lowest one among its training trees (recorded in the model's metadata): its
+uncertainty at most ``BranchClassifierParams.context_gate_slack`` times theirs
+(:func:`confidence_gate`); otherwise the first call stands and the result says why.
 
 Examples
 --------
@@ -126,6 +127,24 @@ def typical_confidence(probability: np.ndarray, counts: np.ndarray) -> float:
     order = np.argsort(p, kind="stable")
     cum = np.cumsum(n[order])
     return float(p[order][np.searchsorted(cum, 0.5 * cum[-1])])
+
+
+def confidence_gate(floor: float, slack: float) -> float:
+    """The typical confidence a cloud needs for the context forest to run.
+
+    ``floor`` is the lowest :func:`typical_confidence` among the context model's training trees;
+    the cloud may leave ``slack`` times that tree's uncertainty (``1 - floor``). The training trees
+    spread over 0.995-1.0 and real clouds sit at 0.5-0.95, so a slack of a few times keeps the real
+    clouds out and lets in a synthetic tree that is merely the least sure one yet.
+
+    Examples
+    --------
+    >>> round(confidence_gate(0.995, 2.0), 6), confidence_gate(0.995, 1.0), confidence_gate(0.0, 2.0)
+    (0.99, 0.995, 0.0)
+    """
+    if floor <= 0:
+        return 0.0
+    return 1.0 - slack * (1.0 - floor)
 
 
 @dataclass(frozen=True)
