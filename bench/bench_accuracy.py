@@ -24,6 +24,8 @@ fork-only reference graph and its true labels, in these settings:
 - ``oracle-nocontacts``, ``full-nocontacts``: without hanging branches split at a contact back from
   their base (``graph.contact_tip_gap = 0``; not run unless asked for): the gain of
   :mod:`treeskel.stages.contacts`.
+- ``oracle-nowinding``, ``full-nowinding``: side spurs that wind back to their fork kept
+  (``graph.min_spur_straightness = 0``; not run unless asked for): the gain of folding them.
 - ``full-noslack``: the context forest gated strictly, only on clouds the first forest is as sure of as
   of its least sure training tree (``branches.context_gate_slack = 1``; not run unless asked for): the
   gain of the gate's slack.
@@ -31,7 +33,7 @@ fork-only reference graph and its true labels, in these settings:
 Usage::
 
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
-        full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,full-noslack]
+        full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -118,6 +120,8 @@ def main(argv=None) -> int:
               "full-nocontacts": PipelineParams.model_validate({"graph": {"contact_tip_gap": 0}}),
               "oracle-norecentre": PipelineParams.model_validate({"nodes": {"recentre": False}}),
               "full-norecentre": PipelineParams.model_validate({"nodes": {"recentre": False}}),
+              "oracle-nowinding": PipelineParams.model_validate({"graph": {"min_spur_straightness": 0}}),
+              "full-nowinding": PipelineParams.model_validate({"graph": {"min_spur_straightness": 0}}),
               "full-noslack": PipelineParams.model_validate({"branches": {"context_gate_slack": 1}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}

@@ -337,6 +337,13 @@ class GraphParams(BaseModel):
         "trees, full pipeline: 0.1 / 0.2 / 0.3 gain 1.3 / 1.9 / 1.7 points of edge matching; above 0.1 real branches in "
         "large holes go too (0.2: node matching -0.6, and -1.2 on held-out trees with perfect labels).",
     )
+    min_spur_straightness: float = Field(
+        0.6, ge=0, lt=1,
+        description="Side spurs whose tip lies closer to their fork than this share of their path's length are folded "
+        "into the fork: a chain that winds back on itself follows the bark round a hole or a fork's flank, not a branch "
+        "(0: keep, the paper's behaviour). On the synthetic test trees with perfect pre-processing 1 in 557 spurs whose "
+        "tip matched a reference tip wound so, against 46 of 169 whose tip matched none.",
+    )
     min_tip_share: float = Field(
         0.5, ge=0, le=1,
         description="Nodes at the end of a leaf chain whose points are less than this share of the wood around them "
@@ -588,6 +595,6 @@ PAPER_BEHAVIOUR = {
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0,
               "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
-              "min_spur_length": 0, "min_spur_support": 0,
+              "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0,
               "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0},
 }

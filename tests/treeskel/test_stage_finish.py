@@ -1,10 +1,13 @@
-"""Node finishing: spurs folded into their fork by the points they carry; tip nodes at the branch ends."""
+"""Node finishing: spurs folded into their fork by the points they carry or by how they wind; tip nodes at the branch ends."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
+from pydantic import ValidationError
 
-from treeskel.stages.finish import _fold_sparse_spurs
+from treeskel.params import PipelineParams
+from treeskel.stages.finish import WINDING_SPUR_MAX_REACH, _fold_sparse_spurs, _fold_winding_spurs
 
 
 def _branch(spur_points: float, arm_points: float = 20.0, through: bool = True, spur_step: float = 0.07):
@@ -60,6 +63,66 @@ def test_scanned_spur_and_the_last_child_stay():
     _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, 0.0)
     assert in_tree.all()
 
+
+
+def _with_spur(path):
+    """The straight branch of :func:`_branch` with its side arm, and a spur through ``path`` (offsets
+    from the fork at x = 0.5) instead of the straight one."""
+    xyz, parent, in_tree, is_trunk, points, radius, fork, spur = _branch(spur_points=20.0)
+    xyz, parent, points = xyz[: spur[0]], parent[: spur[0]], points[: spur[0]]
+    spur = []
+    for k, step in enumerate(path):
+        xyz = np.vstack([xyz, xyz[fork] + np.asarray(step, float)])
+        parent = np.append(parent, fork if k == 0 else len(xyz) - 2)
+        points = np.append(points, 20.0)
+        spur.append(len(xyz) - 1)
+    n = len(xyz)
+    return xyz, parent, np.ones(n, bool), np.r_[True, np.zeros(n - 1, bool)], points, fork, spur
+
+
+#: Out 8 cm, round and back to 3 cm from the fork: 0.21 m of path for 3 cm of reach.
+LOOP = [(0.04, -0.03, 0), (0.08, -0.03, 0), (0.09, 0.0, 0.03), (0.06, 0.02, 0.04), (0.02, 0.01, 0.02)]
+
+
+def test_a_spur_winding_back_to_its_fork_is_folded_into_it():
+    xyz, parent, in_tree, is_trunk, points, fork, spur = _with_spur(LOOP)
+    total = points.sum()
+    _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, 0.6)
+    assert not in_tree[spur].any() and in_tree.sum() == len(in_tree) - len(spur)
+    assert points[fork] == 20 + 20 * len(spur) and points.sum() == total
+
+
+def test_straight_or_far_reaching_spurs_and_the_last_child_stay():
+    # the same number of nodes running straight out: a branch
+    straight = [(0.035 * k, -0.035 * k, 0) for k in range(1, 6)]
+    xyz, parent, in_tree, is_trunk, points, _, _ = _with_spur(straight)
+    _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, 0.6)
+    assert in_tree.all()
+    # winding, but its tip ends as far from the fork as WINDING_SPUR_MAX_REACH: it reaches out like a branch
+    far = [(0.0, -0.12, 0), (0.1, -0.12, 0), (0.2, -0.12, 0), (0.2, 0.0, 0), (0.2, 0.2, 0), (0.1, 0.2, 0),
+           (WINDING_SPUR_MAX_REACH, 0.0, 0.0)]  # fmt: skip
+    xyz, parent, in_tree, is_trunk, points, _, _ = _with_spur(far)
+    _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, 0.6)
+    assert in_tree.all()
+    # a loop that is its fork's only child stays (the fork is then the branch's end)
+    xyz, parent, in_tree, is_trunk, points, fork, spur = _with_spur(LOOP)
+    keep = np.ones(len(xyz), bool)
+    keep[fork + 1 : spur[0]] = False  # drop the main branch beyond the fork and the side arm
+    in_tree &= keep
+    _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, 0.6)
+    assert in_tree[spur].all()
+    # 0 keeps everything
+    xyz, parent, in_tree, is_trunk, points, _, _ = _with_spur(LOOP)
+    _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, 0.0)
+    assert in_tree.all()
+
+
+def test_spur_straightness_is_a_validated_parameter_off_in_the_paper():
+    assert PipelineParams().graph.min_spur_straightness == 0.6
+    assert PipelineParams.paper().graph.min_spur_straightness == 0
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValidationError):
+            PipelineParams.model_validate({"graph": {"min_spur_straightness": bad}})
 
 def test_a_tip_node_is_not_drawn_to_a_stray_point_far_from_its_cluster():
     from treeskel.stages.branch_nodes import BranchClusters

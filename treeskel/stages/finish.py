@@ -65,6 +65,7 @@ def finish_nodes(
     tip_nodes: bool = True,
     min_spur_length: float = 0.0,
     min_spur_support: float = 0.0,
+    min_spur_straightness: float = 0.0,
     place_forks: Literal["parent_axis", "arm_meeting"] | None = "parent_axis",
 ) -> NodeSet:
     """Add the foot, junction and tip nodes (see module docstring).
@@ -85,6 +86,9 @@ def finish_nodes(
     min_spur_support : float
         Side spurs carrying less than this share of the tree's typical points per metre of axis and
         per metre of diameter are folded into the fork.
+    min_spur_straightness : float
+        Side spurs whose tip lies closer to their fork than this share of their length are folded
+        into the fork.
     place_forks : {"parent_axis", "arm_meeting"} or None
         Move each branch fork to where its side branches' axes meet the parent's axis (for k-means
         clusters, whose centres lie off the axis near a fork), or to where the axes of all its arms
@@ -192,6 +196,9 @@ def finish_nodes(
         xyz, parent, is_trunk, leading, radius, points, in_tree = _add_tips(
             clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree
         )
+    if min_spur_straightness > 0:
+        # on the final positions: the forks where the arms meet, the tips at the ends
+        _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_straightness)
     return NodeSet(xyz, parent, is_trunk, leading, radius, points, in_tree, chain)
 
 
@@ -415,6 +422,29 @@ def _leaf_chains(xyz, parent, in_tree, is_trunk, n_children):
         if fork >= 0 and not is_trunk[fork]:
             out.append((sum(float(np.linalg.norm(xyz[c] - xyz[parent[c]])) for c in chain), chain, fork))
     return out
+
+
+#: A spur whose tip is this far from its fork or further reaches out like a branch, however it got
+#: there (a straight branch hung from its fork by a long first link winds by the measure below), m.
+WINDING_SPUR_MAX_REACH = 0.15
+
+
+def _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, min_straightness) -> None:
+    """Fold leaf chains whose tip lies closer to their fork than ``min_straightness`` of their length (in place).
+
+    A branch runs out from its fork; a chain that winds back towards it follows something else: the
+    bark round the rim of a hole, or the flank of a fork, strung into a loop by the level sets. Only
+    spurs whose tip stays within ``WINDING_SPUR_MAX_REACH`` of the fork; most winding first (the
+    lowest end-to-end over path length), only while the fork keeps another child.
+    """
+    n_children = _child_counts(parent, in_tree)
+    spurs = []
+    for length, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children):
+        reach = float(np.linalg.norm(xyz[chain[0]] - xyz[fork]))
+        straightness = reach / length if length > 0 else 1.0
+        if straightness < min_straightness and reach < WINDING_SPUR_MAX_REACH:
+            spurs.append((straightness, chain, fork))
+    _fold(sorted(spurs, key=lambda s: (s[0], s[1][0])), points, in_tree, n_children)
 
 
 #: Sparse spurs longer than this are kept, m: the ones off the true skeleton are 0.1-0.5 m (a few
