@@ -341,8 +341,9 @@ class GraphParams(BaseModel):
         0.6, ge=0, lt=1,
         description="Side spurs whose tip lies closer to their fork than this share of their path's length (and within "
         "15 cm of it) are folded into the fork: a chain that winds back on itself follows the bark round a hole or a "
-        "fork's flank, not a branch (0: keep, the paper's behaviour). On the synthetic test trees with perfect pre-processing 1 in 557 spurs whose "
-        "tip matched a reference tip wound so, against 46 of 169 whose tip matched none.",
+        "fork's flank, not a branch (0: keep, the paper's behaviour). On the synthetic test trees with perfect "
+        "pre-processing 1 in 557 spurs whose tip matched a reference tip wound so, against 46 of 169 whose tip matched "
+        "none.",
     )
     min_tip_share: float = Field(
         0.5, ge=0, le=1,

@@ -378,7 +378,7 @@ def _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_length) -> None:
     """
     n_children = _child_counts(parent, in_tree)
     spurs = [s for s in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children) if s[0] < min_length]
-    _fold(sorted(spurs, key=lambda s: (s[0], s[1][0])), points, in_tree, n_children)
+    _fold(spurs, points, in_tree, n_children)
 
 
 def _child_counts(parent, in_tree) -> np.ndarray:
@@ -388,9 +388,9 @@ def _child_counts(parent, in_tree) -> np.ndarray:
 
 
 def _fold(spurs, points, in_tree, n_children) -> None:
-    """Fold ``(key, chain, fork)`` spurs into their forks in the given order, while the fork keeps
-    another child (in place)."""
-    for _key, chain, fork in spurs:
+    """Fold ``(key, chain, fork)`` spurs into their forks, lowest key first (ties by the chain's leaf),
+    while the fork keeps another child (in place)."""
+    for _key, chain, fork in sorted(spurs, key=lambda s: (s[0], s[1][0])):
         if n_children[fork] < 2:
             continue
         for node in chain:
@@ -444,7 +444,7 @@ def _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, min_straightness
         straightness = reach / length if length > 0 else 1.0
         if straightness < min_straightness and reach < WINDING_SPUR_MAX_REACH:
             spurs.append((straightness, chain, fork))
-    _fold(sorted(spurs, key=lambda s: (s[0], s[1][0])), points, in_tree, n_children)
+    _fold(spurs, points, in_tree, n_children)
 
 
 #: Sparse spurs longer than this are kept, m: the ones off the true skeleton are 0.1-0.5 m (a few
@@ -479,7 +479,7 @@ def _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_suppo
     spurs = [(chain_support(chain) / typical, chain, fork)
              for length, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children)
              if length <= SPARSE_SPUR_MAX_LENGTH]
-    _fold(sorted((s for s in spurs if s[0] < min_support), key=lambda s: (s[0], s[1][0])), points, in_tree, n_children)
+    _fold([s for s in spurs if s[0] < min_support], points, in_tree, n_children)
 
 
 def _add_tips(clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree):
