@@ -26,6 +26,9 @@ fork-only reference graph and its true labels, in these settings:
   :mod:`treeskel.stages.contacts`.
 - ``oracle-nowinding``, ``full-nowinding``: side spurs that wind back to their fork kept
   (``graph.min_spur_straightness = 0``; not run unless asked for): the gain of folding them.
+- ``oracle-norefold``, ``full-norefold``: side spurs measured against ``graph.min_spur_length`` only
+  where the slices put their fork, not again once the forks are moved to where their arms meet
+  (``graph.refold_spurs = False``; not run unless asked for): the gain of the second measure.
 - ``full-noslack``: the context forest gated strictly, only on clouds the first forest is as sure of as
   of its least sure training tree (``branches.context_gate_slack = 1``; not run unless asked for): the
   gain of the gate's slack.
@@ -33,7 +36,8 @@ fork-only reference graph and its true labels, in these settings:
 Usage::
 
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
-        full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack]
+        full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack,
+        oracle-norefold,full-norefold]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -123,6 +127,8 @@ def main(argv=None) -> int:
               "oracle-nowinding": PipelineParams.model_validate({"graph": {"min_spur_straightness": 0}}),
               "full-nowinding": PipelineParams.model_validate({"graph": {"min_spur_straightness": 0}}),
               "full-noslack": PipelineParams.model_validate({"branches": {"context_gate_slack": 1}}),
+              "oracle-norefold": PipelineParams.model_validate({"graph": {"refold_spurs": False}}),
+              "full-norefold": PipelineParams.model_validate({"graph": {"refold_spurs": False}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
     for seed, n, tilt, hole, colour in TREES[: args.trees]:

@@ -337,6 +337,13 @@ class GraphParams(BaseModel):
         "trees, full pipeline: 0.1 / 0.2 / 0.3 gain 1.3 / 1.9 / 1.7 points of edge matching; above 0.1 real branches in "
         "large holes go too (0.2: node matching -0.6, and -1.2 on held-out trees with perfect labels).",
     )
+    refold_spurs: bool = Field(
+        True,
+        description="Measure side spurs against min_spur_length again once the forks are moved to where their arms "
+        "meet, which can leave a spur short, and fold those too (False: only where the slices put the fork). Nodes / "
+        "edges / length-weighted over 40 synthetic test trees, perfect pre-processing 89.98 / 73.80 / 74.57 -> "
+        "89.98 / 75.08 / 75.46, full pipeline 79.84 / 62.28 / 61.48 -> 79.65 / 63.11 / 62.06.",
+    )
     min_spur_straightness: float = Field(
         0.6, ge=0, lt=1,
         description="Side spurs whose tip lies closer to their fork than this share of their path's length (and within "
@@ -596,6 +603,6 @@ PAPER_BEHAVIOUR = {
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0,
               "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
-              "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0,
+              "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "refold_spurs": False,
               "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0},
 }

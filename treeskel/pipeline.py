@@ -316,7 +316,7 @@ def skeletonise(
         trunk, clusters, centres, lead.parent, tree.reached & ~stub, lead, radii, input_points,
         refine_trunk=params.trunk.refine_nodes, tip_nodes=params.graph.tip_nodes,
         min_spur_length=params.graph.min_spur_length, min_spur_support=params.graph.min_spur_support,
-        min_spur_straightness=params.graph.min_spur_straightness,
+        min_spur_straightness=params.graph.min_spur_straightness, refold_spurs=params.graph.refold_spurs,
         place_forks="arm_meeting" if params.nodes.method == "level_sets" else "parent_axis",
     )
     if params.trunk.top_label_margin is not None and params.trunk.refine_nodes and len(nodes.trunk_chain) > 1:

@@ -7,7 +7,7 @@ import pytest
 from pydantic import ValidationError
 
 from treeskel.params import PipelineParams
-from treeskel.stages.finish import WINDING_SPUR_MAX_REACH, _fold_sparse_spurs, _fold_winding_spurs
+from treeskel.stages.finish import WINDING_SPUR_MAX_REACH, _fold_sparse_spurs, _fold_winding_spurs, _refold_spurs
 
 
 def _branch(spur_points: float, arm_points: float = 20.0, through: bool = True, spur_step: float = 0.07):
@@ -117,12 +117,47 @@ def test_straight_or_far_reaching_spurs_and_the_last_child_stay():
     assert in_tree.all()
 
 
+#: Two nodes straight out from the fork: 0.113 m of spur, over the 0.10 m fold length where the fork is.
+SHORT_SPUR = [(0.04, -0.04, 0), (0.08, -0.08, 0)]
+
+
+def test_a_spur_the_moved_fork_leaves_short_is_folded_and_a_fork_left_with_one_child_goes_back():
+    xyz, parent, in_tree, is_trunk, points, fork, spur = _with_spur(SHORT_SPUR)
+    # the fork where it was: the spur is 0.113 m long and stays
+    after = xyz.copy()
+    _refold_spurs(xyz, after, parent, in_tree, is_trunk, points, 0.10)
+    assert in_tree.all()
+    # moved 2.8 cm out along the spur (where the arms meet), the fork leaves it 0.085 m long: folded
+    after = xyz.copy()
+    after[fork] += (0.02, -0.02, 0)
+    total = points.sum()
+    _refold_spurs(xyz, after, parent, in_tree, is_trunk, points, 0.10)
+    assert not in_tree[spur].any() and in_tree.sum() == len(in_tree) - len(spur)
+    assert points[fork] == 20 + 20 * len(spur) and points.sum() == total
+    np.testing.assert_allclose(after[fork], xyz[fork] + (0.02, -0.02, 0))  # still a fork of the main branch and the arm
+    # without the side arm the fork keeps one child once the spur is folded: back to its centre
+    xyz, parent, in_tree, is_trunk, points, fork, spur = _with_spur(SHORT_SPUR)
+    in_tree[fork + 11 : spur[0]] = False  # the side arm's 10 nodes
+    after = xyz.copy()
+    after[fork] += (0.02, -0.02, 0)
+    _refold_spurs(xyz, after, parent, in_tree, is_trunk, points, 0.10)
+    assert not in_tree[spur].any()
+    np.testing.assert_array_equal(after[fork], xyz[fork])
+
+
 def test_spur_straightness_is_a_validated_parameter_off_in_the_paper():
     assert PipelineParams().graph.min_spur_straightness == 0.6
     assert PipelineParams.paper().graph.min_spur_straightness == 0
     for bad in (-0.1, 1.0):
         with pytest.raises(ValidationError):
             PipelineParams.model_validate({"graph": {"min_spur_straightness": bad}})
+
+def test_refold_spurs_is_a_validated_parameter_off_in_the_paper():
+    assert PipelineParams().graph.refold_spurs is True
+    assert PipelineParams.paper().graph.refold_spurs is False
+    with pytest.raises(ValidationError):
+        PipelineParams.model_validate({"graph": {"refold_spurs": "sometimes"}})
+
 
 def test_a_tip_node_is_not_drawn_to_a_stray_point_far_from_its_cluster():
     from treeskel.stages.branch_nodes import BranchClusters

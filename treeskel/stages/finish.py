@@ -66,6 +66,7 @@ def finish_nodes(
     min_spur_length: float = 0.0,
     min_spur_support: float = 0.0,
     min_spur_straightness: float = 0.0,
+    refold_spurs: bool = False,
     place_forks: Literal["parent_axis", "arm_meeting"] | None = "parent_axis",
 ) -> NodeSet:
     """Add the foot, junction and tip nodes (see module docstring).
@@ -82,7 +83,9 @@ def finish_nodes(
         Radius and input points per node.
     refine_trunk, tip_nodes : bool
     min_spur_length : float
-        Side spurs (leaf chains off a branch fork) shorter than this are folded into the fork, m.
+        Side spurs (leaf chains off a branch fork) shorter than this are folded into the fork, m;
+        measured where the slices put the fork and, with ``refold_spurs``, again where
+        ``place_forks`` moved it.
     min_spur_support : float
         Side spurs carrying less than this share of the tree's typical points per metre of axis and
         per metre of diameter are folded into the fork.
@@ -188,10 +191,14 @@ def finish_nodes(
         _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_length)
     if min_spur_support > 0:
         _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_spur_support)
-    if place_forks == "parent_axis":
-        xyz = _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points)
-    elif place_forks == "arm_meeting":
-        xyz = _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points)
+    if place_forks is not None:
+        slice_xyz = xyz
+        if place_forks == "parent_axis":
+            xyz = _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points)
+        else:
+            xyz = _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points)
+        if refold_spurs and min_spur_length > 0:
+            _refold_spurs(slice_xyz, xyz, parent, in_tree, is_trunk, points, min_spur_length)
     if tip_nodes:
         xyz, parent, is_trunk, leading, radius, points, in_tree = _add_tips(
             clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree
@@ -379,6 +386,20 @@ def _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_length) -> None:
     n_children = _child_counts(parent, in_tree)
     spurs = [s for s in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children) if s[0] < min_length]
     _fold(spurs, points, in_tree, n_children)
+
+
+def _refold_spurs(before, after, parent, in_tree, is_trunk, points, min_length) -> None:
+    """:func:`_fold_spurs` again once the forks sit where their arms meet (in place on ``after``).
+
+    Moving a fork along a spur shortens the spur, and a fork that was two short spurs apart from its
+    neighbour can end up with one of them under ``min_length``: the same stub the first pass folds,
+    measured from where the fork really is. A fork left with one child is no fork: it goes back to
+    its slice or cluster centre, so the branch does not kink towards a meeting point that is gone.
+    """
+    was_fork = _child_counts(parent, in_tree) >= 2
+    _fold_spurs(after, parent, in_tree, is_trunk, points, min_length)
+    gone = was_fork & (_child_counts(parent, in_tree) < 2)
+    after[gone] = before[gone]
 
 
 def _child_counts(parent, in_tree) -> np.ndarray:
