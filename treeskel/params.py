@@ -339,8 +339,8 @@ class GraphParams(BaseModel):
     )
     refold_spurs: bool = Field(
         True,
-        description="Measure side spurs against min_spur_length again once the forks are moved to where their arms "
-        "meet, which can leave a spur short, and fold those too (False: only where the slices put the fork). Nodes / "
+        description="Measure side spurs against min_spur_length again once the forks are placed (where their arms meet, "
+        "or on the parent's axis for k-means), which can leave a spur short, and fold those too (False: only where the slices put the fork). Nodes / "
         "edges / length-weighted over 40 synthetic test trees, perfect pre-processing 89.98 / 73.80 / 74.57 -> "
         "89.98 / 75.08 / 75.46, full pipeline 79.84 / 62.28 / 61.48 -> 79.65 / 63.11 / 62.06.",
     )

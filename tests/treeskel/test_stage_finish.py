@@ -152,6 +152,7 @@ def test_spur_straightness_is_a_validated_parameter_off_in_the_paper():
         with pytest.raises(ValidationError):
             PipelineParams.model_validate({"graph": {"min_spur_straightness": bad}})
 
+
 def test_refold_spurs_is_a_validated_parameter_off_in_the_paper():
     assert PipelineParams().graph.refold_spurs is True
     assert PipelineParams.paper().graph.refold_spurs is False

@@ -389,12 +389,12 @@ def _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_length) -> None:
 
 
 def _refold_spurs(before, after, parent, in_tree, is_trunk, points, min_length) -> None:
-    """:func:`_fold_spurs` again once the forks sit where their arms meet (in place on ``after``).
+    """:func:`_fold_spurs` again on the placed forks (``after``; ``before``: the slice or cluster centres).
 
-    Moving a fork along a spur shortens the spur, and a fork that was two short spurs apart from its
-    neighbour can end up with one of them under ``min_length``: the same stub the first pass folds,
-    measured from where the fork really is. A fork left with one child is no fork: it goes back to
-    its slice or cluster centre, so the branch does not kink towards a meeting point that is gone.
+    Placing a fork (where its arms meet, or on its parent's axis) can move it out along a spur and
+    leave that spur under ``min_length``: the same stub the first pass folds, measured from where the
+    fork really is. A fork left with one child is no fork: it goes back to its centre (in place on
+    ``after``), so the branch does not kink towards a meeting point that is gone.
     """
     was_fork = _child_counts(parent, in_tree) >= 2
     _fold_spurs(after, parent, in_tree, is_trunk, points, min_length)
