@@ -201,6 +201,12 @@ class TrunkParams(BaseModel):
         description="Root the graph at the stem foot, give each leading branch a trunk node at the height where its axis "
         "meets the trunk, and fold trunk slices above the last junction into it (False: slice centres only, the paper).",
     )
+    junction_fit: bool = Field(
+        True,
+        description="With refine_nodes, follow the axis of a cylinder fitted to the points of a leading branch's first "
+        "25 cm back to the trunk for its junction (False: the line through its node centres, which sit off the axis "
+        "where the trunk's shell cuts the branch base).",
+    )
     core_radius: float = Field(0.4, gt=0, lt=1, description="Core of a slice, as a fraction of the trunk radius.")
     core_fraction: float = Field(
         0.05, gt=0, le=1,
@@ -599,7 +605,8 @@ class PipelineParams(BaseModel):
 
 
 PAPER_BEHAVIOUR = {
-    "trunk": {"crown_ring_width": 0, "refine_nodes": False, "label_margin": 0, "top_label_margin": None},
+    "trunk": {"crown_ring_width": 0, "refine_nodes": False, "junction_fit": False, "label_margin": 0,
+              "top_label_margin": None},
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0,
               "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,

@@ -175,3 +175,58 @@ def test_a_tip_node_is_not_drawn_to_a_stray_point_far_from_its_cluster():
     tip_xyz, tip_parent = out[0][2], out[1][2]
     assert tip_parent == 1
     np.testing.assert_allclose(tip_xyz, [0.5175, 0, 0], atol=1e-9)  # the slice's far end (its last cm), not the stray point
+
+
+def _leaning_branch(rng, true_height: float = 1.2, lean_deg: float = 45.0, radius: float = 0.03):
+    """Bark of a branch leaving a vertical trunk axis (x = y = 0) at ``true_height``, 5 to 30 cm out,
+    in five node slices whose centres sit 3 cm below the axis and rise 1.5 cm per node: a line
+    through them tilts by over 10 deg and misses the junction."""
+    a = np.radians(lean_deg)
+    axis = np.array([np.sin(a), 0.0, np.cos(a)])
+    u, v = np.array([0.0, 1.0, 0.0]), np.cross(axis, [0.0, 1.0, 0.0])
+    s = rng.uniform(0.05, 0.30, 3000)
+    t = rng.uniform(0, 2 * np.pi, 3000)
+    bark = np.array([0.0, 0.0, true_height]) + np.outer(s, axis) + radius * (np.outer(np.cos(t), u) + np.outer(np.sin(t), v))
+    bark += rng.normal(0, 0.0015, bark.shape)
+    node = np.minimum(((s - 0.05) / 0.05).astype(int), 4)
+    centres = np.array([bark[node == k].mean(axis=0) for k in range(5)])
+    centres[:, 2] += -0.03 + 0.015 * np.arange(5)
+    return bark, node, centres
+
+
+def test_a_junction_follows_the_fitted_bark_not_the_node_centres():
+    from treeskel.geometry.radius import points_by_node
+    from treeskel.stages.finish import _base_axis
+    from treeskel.stages.trunk import Cylinder, Trunk, junction_height
+
+    bark, node, centres = _leaning_branch(np.random.default_rng(3))
+    trunk = Trunk(np.zeros(0, int), np.zeros((1, 3)), np.ones(1), 3.0, np.zeros(3), Cylinder(np.zeros(3), np.array([0, 0, 1.0]), 0.1))
+    path = list(range(5))
+    by_nodes = junction_height(trunk, centres[0], centres[4] - centres[0])
+    fitted = _base_axis(path, points_by_node(bark, node, 5), centres[4] - centres[0])
+    assert fitted is not None
+    by_bark = junction_height(trunk, *fitted)
+    assert abs(by_nodes - 1.2) > 0.05  # outside the evaluation's 5 cm
+    assert abs(by_bark - 1.2) < 0.01
+
+
+def test_no_cylinder_no_fitted_junction():
+    from treeskel.geometry.radius import points_by_node
+    from treeskel.stages.finish import _base_axis
+
+    rng = np.random.default_rng(4)
+    bark, node, centres = _leaning_branch(rng)
+    # too few points
+    few = np.isin(np.arange(len(node)), rng.choice(len(node), 40, replace=False))
+    assert _base_axis(list(range(5)), points_by_node(bark[few], node[few], 5), centres[4] - centres[0]) is None
+    # a flat scatter (a hedge of twigs, a patch of ground) is no cylinder
+    flat = np.c_[rng.uniform(0, 0.3, 3000), rng.uniform(-0.1, 0.1, 3000), rng.normal(0, 0.002, 3000)]
+    flat_node = np.minimum((flat[:, 0] / 0.06).astype(int), 4)
+    assert _base_axis(list(range(5)), points_by_node(flat, flat_node, 5), np.array([1.0, 0, 0])) is None
+
+
+def test_junction_fit_is_a_validated_parameter_off_in_the_paper():
+    assert PipelineParams().trunk.junction_fit is True
+    assert PipelineParams.paper().trunk.junction_fit is False
+    with pytest.raises(ValidationError):
+        PipelineParams.model_validate({"trunk": {"junction_fit": "sometimes"}})

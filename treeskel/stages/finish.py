@@ -5,9 +5,10 @@ half a cluster short of the real one: the root is above the stem foot, a leading
 the slice centre nearest to it instead of the height where its axis meets the trunk, and a branch
 ends at the centre of its last cluster. With ``refine_trunk`` the root is the stem foot, each
 leading branch gets a trunk node at its junction height (the closest approach of its first 25 cm
-and the trunk axis), and trunk slices above the last junction (the bases of the last scaffolds,
-still inside the tube) are folded into it. With ``tip_nodes`` every branch end gets a node at the
-far end of its last cluster.
+and the trunk axis: the axis of a cylinder fitted to those 25 cm of bark when the points are
+given, else the line through its node centres), and trunk slices above the last junction (the
+bases of the last scaffolds, still inside the tube) are folded into it. With ``tip_nodes`` every
+branch end gets a node at the far end of its last cluster.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from typing import Literal
 
 import numpy as np
 
+from treeskel.geometry.cylinder import fit_cylinder
+from treeskel.geometry.radius import points_by_node
 from treeskel.geometry.support import support, typical_support
 from treeskel.stages.branch_nodes import BranchClusters
 from treeskel.stages.leading import LeadingBranches, children_lists, depth_order
@@ -25,6 +28,8 @@ from treeskel.stages.trunk import Trunk, junction_height
 _DIRECTION_LENGTH = 0.25  # m of a branch used for its direction at the junction
 _MERGE_JUNCTIONS = 0.02  # junctions closer than this along the trunk share a node, m
 _TIP_REACH = 0.2  # a branch end's tip node is placed from its last cluster's points within this of its centre, m
+_MIN_AXIS_POINTS = 60  # fewer points than this along a branch's first 25 cm fit no cylinder worth trusting
+_MAX_AXIS_TURN_DEG = 30.0  # a fitted base axis further than this from the nodes' line fitted something else
 
 
 @dataclass(frozen=True)
@@ -41,14 +46,35 @@ class NodeSet:
     trunk_chain: np.ndarray
 
 
-def _direction(b: int, centres, children, weight) -> np.ndarray:
-    """From node b along its heaviest children for about 25 cm."""
-    cur, length = b, 0.0
-    while length < _DIRECTION_LENGTH and children[cur]:
+def _heaviest_path(b: int, centres, children, weight) -> list[int]:
+    """Nodes from b along its heaviest children for about 25 cm, b first."""
+    path, length = [b], 0.0
+    while length < _DIRECTION_LENGTH and children[path[-1]]:
+        cur = path[-1]
         nxt = max(children[cur], key=lambda c: (weight[c], -c))
         length += float(np.linalg.norm(centres[nxt] - centres[cur]))
-        cur = nxt
-    return centres[cur] - centres[b]
+        path.append(nxt)
+    return path
+
+
+def _base_axis(path: list[int], grouped, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """A point on and the direction of the axis of a cylinder fitted to the points of ``path``'s nodes.
+
+    None when the nodes hold too few points or the fit is no cylinder: a radius outside
+    5 mm..0.3 m, points off its surface by more than 0.3 radii (median), or an axis turned more than
+    30 deg from ``direction`` (the fit took the bark of something else).
+    """
+    pts, bounds = grouped
+    p = np.concatenate([pts[bounds[v] : bounds[v + 1]] for v in path])
+    if len(p) < _MIN_AXIS_POINTS:
+        return None
+    fit = fit_cylinder(p, direction, seed=path[0])
+    if fit is None or not 0.005 < fit.radius <= 0.3 or fit.residual > 0.3 * fit.radius:
+        return None
+    d = direction / max(float(np.linalg.norm(direction)), 1e-12)
+    if fit.direction @ d < np.cos(np.radians(_MAX_AXIS_TURN_DEG)):
+        return None
+    return fit.point, fit.direction
 
 
 def finish_nodes(
@@ -68,6 +94,8 @@ def finish_nodes(
     min_spur_straightness: float = 0.0,
     refold_spurs: bool = False,
     place_forks: Literal["parent_axis", "arm_meeting"] | None = "parent_axis",
+    point_xyz: np.ndarray | None = None,
+    node_of_point: np.ndarray | None = None,
 ) -> NodeSet:
     """Add the foot, junction and tip nodes (see module docstring).
 
@@ -96,6 +124,10 @@ def finish_nodes(
         Move each branch fork to where its side branches' axes meet the parent's axis (for k-means
         clusters, whose centres lie off the axis near a fork), or to where the axes of all its arms
         meet (for geodesic slices, which fork beyond the real fork); None leaves them.
+    point_xyz, node_of_point : ndarray of shape (m, 3) and (m,), optional
+        The points and the node of each (-1: none). Given, a leading branch's junction follows the
+        axis of a cylinder fitted to the points of its first 25 cm back to the trunk's (the line
+        through its node centres where no cylinder fits); omitted, the line through the centres.
 
     Returns
     -------
@@ -139,9 +171,15 @@ def finish_nodes(
         children = children_lists(parent, in_tree & ~is_trunk)
         height = (trunk.top - t_foot) / n_trunk  # the slice height
         junctions: list[tuple[float, int]] = []
+        grouped = None if point_xyz is None else points_by_node(np.asarray(point_xyz, float), node_of_point, n)
         for b in lead.base_nodes:
             s = int(parent[b])
-            mu = junction_height(trunk, centres[b], _direction(int(b), centres, children, points))
+            path = _heaviest_path(int(b), centres, children, points)
+            base, direction = centres[b], centres[path[-1]] - centres[b]
+            fitted = None if grouped is None or len(path) < 2 else _base_axis(path, grouped, direction)
+            if fitted is not None:
+                base, direction = fitted
+            mu = junction_height(trunk, base, direction)
             lo, hi = t_slice[s] - 2 * height, t_slice[s] + 2 * height
             if s == n_trunk - 1:
                 hi = trunk.top  # the stem may go on above its last slice to where it divides (stem_top)
