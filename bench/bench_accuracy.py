@@ -32,6 +32,9 @@ fork-only reference graph and its true labels, in these settings:
 - ``oracle-nojunctionfit``, ``full-nojunctionfit``: leading-branch junctions placed from the line through
   the branch's node centres, not from a cylinder fitted to its first 25 cm of bark
   (``trunk.junction_fit = False``; not run unless asked for): the gain of the fit.
+- ``oracle-noforkfit``, ``full-noforkfit``: fork arms' axes from the principal line of their node centres,
+  not from cylinders fitted to their points (``graph.fork_fit = False``; not run unless asked for): the gain
+  of the fit.
 - ``full-noslack``: the context forest gated strictly, only on clouds the first forest is as sure of as
   of its least sure training tree (``branches.context_gate_slack = 1``; not run unless asked for): the
   gain of the gate's slack.
@@ -40,7 +43,7 @@ Usage::
 
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
         full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack,
-        oracle-norefold,full-norefold,oracle-nojunctionfit,full-nojunctionfit]
+        oracle-norefold,full-norefold,oracle-nojunctionfit,full-nojunctionfit,oracle-noforkfit,full-noforkfit]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -134,6 +137,8 @@ def main(argv=None) -> int:
               "full-norefold": PipelineParams.model_validate({"graph": {"refold_spurs": False}}),
               "oracle-nojunctionfit": PipelineParams.model_validate({"trunk": {"junction_fit": False}}),
               "full-nojunctionfit": PipelineParams.model_validate({"trunk": {"junction_fit": False}}),
+              "oracle-noforkfit": PipelineParams.model_validate({"graph": {"fork_fit": False}}),
+              "full-noforkfit": PipelineParams.model_validate({"graph": {"fork_fit": False}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
     for seed, n, tilt, hole, colour in TREES[: args.trees]:

@@ -350,6 +350,12 @@ class GraphParams(BaseModel):
         "edges / length-weighted over 40 synthetic test trees, perfect pre-processing 89.98 / 73.80 / 74.57 -> "
         "89.98 / 75.08 / 75.46, full pipeline 79.84 / 62.28 / 61.48 -> 79.65 / 63.11 / 62.06.",
     )
+    fork_fit: bool = Field(
+        True,
+        description="Where forks go to the meeting of their arms' axes (level-set nodes), take each arm's axis from a "
+        "cylinder fitted to the points of its nodes, where one fits (False: the principal line through the node "
+        "centres, which sit off the axis where a slice cuts the bark obliquely or sees it from one side).",
+    )
     min_spur_straightness: float = Field(
         0.6, ge=0, lt=1,
         description="Side spurs whose tip lies closer to their fork than this share of their path's length (and within "
@@ -610,6 +616,6 @@ PAPER_BEHAVIOUR = {
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0,
               "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
-              "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "refold_spurs": False,
+              "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "refold_spurs": False, "fork_fit": False,
               "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0},
 }

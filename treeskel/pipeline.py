@@ -318,7 +318,7 @@ def skeletonise(
         min_spur_length=params.graph.min_spur_length, min_spur_support=params.graph.min_spur_support,
         min_spur_straightness=params.graph.min_spur_straightness, refold_spurs=params.graph.refold_spurs,
         place_forks="arm_meeting" if params.nodes.method == "level_sets" else "parent_axis",
-        point_xyz=xyz if params.trunk.junction_fit else None, node_of_point=node_of_sub,
+        point_xyz=xyz, node_of_point=node_of_sub, junction_fit=params.trunk.junction_fit, fork_fit=params.graph.fork_fit,
     )
     if params.trunk.top_label_margin is not None and params.trunk.refine_nodes and len(nodes.trunk_chain) > 1:
         cyl = trunk.cylinder

@@ -196,14 +196,14 @@ def _leaning_branch(rng, true_height: float = 1.2, lean_deg: float = 45.0, radiu
 
 def test_a_junction_follows_the_fitted_bark_not_the_node_centres():
     from treeskel.geometry.radius import points_by_node
-    from treeskel.stages.finish import _base_axis
+    from treeskel.stages.finish import _fitted_axis
     from treeskel.stages.trunk import Cylinder, Trunk, junction_height
 
     bark, node, centres = _leaning_branch(np.random.default_rng(3))
     trunk = Trunk(np.zeros(0, int), np.zeros((1, 3)), np.ones(1), 3.0, np.zeros(3), Cylinder(np.zeros(3), np.array([0, 0, 1.0]), 0.1))
     path = list(range(5))
     by_nodes = junction_height(trunk, centres[0], centres[4] - centres[0])
-    fitted = _base_axis(path, points_by_node(bark, node, 5), centres[4] - centres[0])
+    fitted = _fitted_axis(path, points_by_node(bark, node, 5), centres[4] - centres[0])
     assert fitted is not None
     by_bark = junction_height(trunk, *fitted)
     assert abs(by_nodes - 1.2) > 0.05  # outside the evaluation's 5 cm
@@ -212,17 +212,17 @@ def test_a_junction_follows_the_fitted_bark_not_the_node_centres():
 
 def test_no_cylinder_no_fitted_junction():
     from treeskel.geometry.radius import points_by_node
-    from treeskel.stages.finish import _base_axis
+    from treeskel.stages.finish import _fitted_axis
 
     rng = np.random.default_rng(4)
     bark, node, centres = _leaning_branch(rng)
     # too few points
     few = np.isin(np.arange(len(node)), rng.choice(len(node), 40, replace=False))
-    assert _base_axis(list(range(5)), points_by_node(bark[few], node[few], 5), centres[4] - centres[0]) is None
+    assert _fitted_axis(list(range(5)), points_by_node(bark[few], node[few], 5), centres[4] - centres[0]) is None
     # a flat scatter (a hedge of twigs, a patch of ground) is no cylinder
     flat = np.c_[rng.uniform(0, 0.3, 3000), rng.uniform(-0.1, 0.1, 3000), rng.normal(0, 0.002, 3000)]
     flat_node = np.minimum((flat[:, 0] / 0.06).astype(int), 4)
-    assert _base_axis(list(range(5)), points_by_node(flat, flat_node, 5), np.array([1.0, 0, 0])) is None
+    assert _fitted_axis(list(range(5)), points_by_node(flat, flat_node, 5), np.array([1.0, 0, 0])) is None
 
 
 def test_junction_fit_is_a_validated_parameter_off_in_the_paper():
@@ -230,3 +230,54 @@ def test_junction_fit_is_a_validated_parameter_off_in_the_paper():
     assert PipelineParams.paper().trunk.junction_fit is False
     with pytest.raises(ValidationError):
         PipelineParams.model_validate({"trunk": {"junction_fit": "sometimes"}})
+
+
+def _fork_with_biased_arm(rng):
+    """A vertical branch (radius 3 cm) forking at z = 1 m into its own continuation and a side arm at
+    45 deg (radius 2 cm), in nodes of 5 cm. The fork node sits 4 cm up the parent, where the slices put
+    it; the side arm's node centres sit 4 cm below its axis at first and rise 2 cm per node."""
+    up, side = np.array([0.0, 0, 1]), np.array([np.sqrt(0.5), 0, np.sqrt(0.5)])
+    fork = np.array([0.0, 0, 1.0])
+    axes = [(fork - up * (0.40 - 0.05 * k), up, 0.03) for k in range(8)]  # parent, nodes 1-8
+    centres = [np.zeros(3)] + [a[0] for a in axes] + [fork + 0.04 * up]  # trunk node 0, fork 9
+    axes.append((fork + 0.04 * up, up, 0.03))
+    for k in range(8):  # the continuation, nodes 10-17
+        axes.append((fork + up * (0.09 + 0.05 * k), up, 0.03))
+        centres.append(axes[-1][0])
+    for k in range(8):  # the side arm, nodes 18-25
+        axes.append((fork + side * (0.06 + 0.05 * k), side, 0.02))
+        centres.append(axes[-1][0] + np.array([0, 0, -0.04 + 0.02 * k]))
+    pts, node = [], []
+    for v, (c, a, r) in enumerate(axes, start=1):
+        u = np.cross(a, [0.0, 1, 0]) if abs(a[1]) < 0.9 else np.array([1.0, 0, 0])
+        u /= np.linalg.norm(u)
+        w = np.cross(a, u)
+        t, s = rng.uniform(0, 2 * np.pi, 200), rng.uniform(-0.025, 0.025, 200)
+        pts.append(c + np.outer(s, a) + r * (np.outer(np.cos(t), u) + np.outer(np.sin(t), w)))
+        node.append(np.full(200, v))
+    parent = np.array([-1, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 9, 18, 19, 20, 21, 22, 23, 24])
+    points = np.full(26, 200)
+    points[18:] = 100
+    is_trunk = np.zeros(26, bool)
+    is_trunk[0] = True
+    return np.array(centres), parent, is_trunk, points, np.vstack(pts), np.concatenate(node)
+
+
+def test_a_fork_goes_where_the_fitted_arms_meet_not_the_node_lines():
+    from treeskel.geometry.radius import points_by_node
+    from treeskel.stages.finish import _forks_at_arm_meeting
+
+    centres, parent, is_trunk, points, bark, node = _fork_with_biased_arm(np.random.default_rng(5))
+    in_tree = np.ones(len(centres), bool)
+    by_nodes = _forks_at_arm_meeting(centres, parent, in_tree, is_trunk, points)
+    by_bark = _forks_at_arm_meeting(centres, parent, in_tree, is_trunk, points, points_by_node(bark, node, len(centres)))
+    true_fork = np.array([0.0, 0, 1.0])
+    assert np.linalg.norm(by_nodes[9] - true_fork) > 0.05  # outside the evaluation's 5 cm
+    assert np.linalg.norm(by_bark[9] - true_fork) < 0.01
+
+
+def test_fork_fit_is_a_validated_parameter_off_in_the_paper():
+    assert PipelineParams().graph.fork_fit is True
+    assert PipelineParams.paper().graph.fork_fit is False
+    with pytest.raises(ValidationError):
+        PipelineParams.model_validate({"graph": {"fork_fit": "sometimes"}})

@@ -28,8 +28,8 @@ from treeskel.stages.trunk import Trunk, junction_height
 _DIRECTION_LENGTH = 0.25  # m of a branch used for its direction at the junction
 _MERGE_JUNCTIONS = 0.02  # junctions closer than this along the trunk share a node, m
 _TIP_REACH = 0.2  # a branch end's tip node is placed from its last cluster's points within this of its centre, m
-_MIN_AXIS_POINTS = 60  # fewer points than this along a branch's first 25 cm fit no cylinder worth trusting
-_MAX_AXIS_TURN_DEG = 30.0  # a fitted base axis further than this from the nodes' line fitted something else
+_MIN_AXIS_POINTS = 60  # fewer points than this along a piece of branch fit no cylinder worth trusting
+_MAX_AXIS_TURN_DEG = 30.0  # a fitted axis further than this from the nodes' line fitted something else
 
 
 @dataclass(frozen=True)
@@ -57,18 +57,22 @@ def _heaviest_path(b: int, centres, children, weight) -> list[int]:
     return path
 
 
-def _base_axis(path: list[int], grouped, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """A point on and the direction of the axis of a cylinder fitted to the points of ``path``'s nodes.
+def _fitted_axis(nodes: list[int], grouped, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """A point on and the direction of the axis of a cylinder fitted to the points of ``nodes``.
 
-    None when the nodes hold too few points or the fit is no cylinder: a radius outside
-    5 mm..0.3 m, points off its surface by more than 0.3 radii (median), or an axis turned more than
-    30 deg from ``direction`` (the fit took the bark of something else).
+    ``grouped`` is :func:`~treeskel.geometry.radius.points_by_node` of the points; nodes added
+    since (foot, junctions) hold none. None when the nodes hold too few points or the fit is no
+    cylinder: a radius outside 5 mm..0.3 m, points off its surface by more than 0.3 radii (median),
+    or an axis turned more than 30 deg from ``direction`` (the fit took the bark of something else).
     """
     pts, bounds = grouped
-    p = np.concatenate([pts[bounds[v] : bounds[v + 1]] for v in path])
+    held = [v for v in nodes if v < len(bounds) - 1]
+    if not held:
+        return None
+    p = np.concatenate([pts[bounds[v] : bounds[v + 1]] for v in held])
     if len(p) < _MIN_AXIS_POINTS:
         return None
-    fit = fit_cylinder(p, direction, seed=path[0])
+    fit = fit_cylinder(p, direction, seed=int(nodes[0]))
     if fit is None or not 0.005 < fit.radius <= 0.3 or fit.residual > 0.3 * fit.radius:
         return None
     d = direction / max(float(np.linalg.norm(direction)), 1e-12)
@@ -96,6 +100,8 @@ def finish_nodes(
     place_forks: Literal["parent_axis", "arm_meeting"] | None = "parent_axis",
     point_xyz: np.ndarray | None = None,
     node_of_point: np.ndarray | None = None,
+    junction_fit: bool = True,
+    fork_fit: bool = True,
 ) -> NodeSet:
     """Add the foot, junction and tip nodes (see module docstring).
 
@@ -125,9 +131,14 @@ def finish_nodes(
         clusters, whose centres lie off the axis near a fork), or to where the axes of all its arms
         meet (for geodesic slices, which fork beyond the real fork); None leaves them.
     point_xyz, node_of_point : ndarray of shape (m, 3) and (m,), optional
-        The points and the node of each (-1: none). Given, a leading branch's junction follows the
-        axis of a cylinder fitted to the points of its first 25 cm back to the trunk's (the line
-        through its node centres where no cylinder fits); omitted, the line through the centres.
+        The points and the node of each (-1: none), for ``junction_fit`` and ``fork_fit``.
+    junction_fit : bool
+        With the points, a leading branch's junction follows the axis of a cylinder fitted to the
+        points of its first 25 cm back to the trunk's (the line through its node centres where no
+        cylinder fits); else the line through the centres.
+    fork_fit : bool
+        With the points and ``place_forks="arm_meeting"``, each arm's axis is that of a cylinder
+        fitted to the points of the arm's nodes (their principal line where no cylinder fits).
 
     Returns
     -------
@@ -155,6 +166,7 @@ def finish_nodes(
         new["points"].append(0)
         return n + len(new["xyz"]) - 1
 
+    grouped = None if point_xyz is None else points_by_node(np.asarray(point_xyz, float), node_of_point, n)
     axis, p0 = trunk.cylinder.axis, trunk.cylinder.point
     t_slice = (trunk.centres - p0) @ axis
     chain_t = list(t_slice)
@@ -171,12 +183,11 @@ def finish_nodes(
         children = children_lists(parent, in_tree & ~is_trunk)
         height = (trunk.top - t_foot) / n_trunk  # the slice height
         junctions: list[tuple[float, int]] = []
-        grouped = None if point_xyz is None else points_by_node(np.asarray(point_xyz, float), node_of_point, n)
         for b in lead.base_nodes:
             s = int(parent[b])
             path = _heaviest_path(int(b), centres, children, points)
             base, direction = centres[b], centres[path[-1]] - centres[b]
-            fitted = None if grouped is None or len(path) < 2 else _base_axis(path, grouped, direction)
+            fitted = None if grouped is None or not junction_fit or len(path) < 2 else _fitted_axis(path, grouped, direction)
             if fitted is not None:
                 base, direction = fitted
             mu = junction_height(trunk, base, direction)
@@ -234,7 +245,7 @@ def finish_nodes(
         if place_forks == "parent_axis":
             xyz = _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points)
         else:
-            xyz = _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points)
+            xyz = _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points, grouped if fork_fit else None)
         if refold_spurs and min_spur_length > 0:
             _refold_spurs(slice_xyz, xyz, parent, in_tree, is_trunk, points, min_spur_length)
     if tip_nodes:
@@ -328,15 +339,15 @@ def _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points, reach: float
     return out
 
 
-def _arm(f, first, step, xyz, near: float, far: float):
-    """Positions along one arm of fork f (the path ``first``, ``step(first)``, ...) between ``near`` and ``far`` m from f."""
-    pts, cur, length, prev = [], first, 0.0, f
+def _arm(f, first, step, xyz, near: float, far: float) -> list[int]:
+    """Nodes along one arm of fork f (the path ``first``, ``step(first)``, ...) between ``near`` and ``far`` m from f."""
+    ids, cur, length, prev = [], first, 0.0, f
     while cur is not None and length <= far:
         length += float(np.linalg.norm(xyz[cur] - xyz[prev]))
         if near <= length <= far:
-            pts.append(xyz[cur])
+            ids.append(cur)
         prev, cur = cur, step(cur)
-    return np.asarray(pts)
+    return ids
 
 
 def _meeting_point(lines):
@@ -351,14 +362,18 @@ def _meeting_point(lines):
     return np.linalg.solve(a, b)
 
 
-def _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points, reach: float = 0.35, near: float = 0.02, parent_near: float = 0.06):
+def _forks_at_arm_meeting(
+    xyz, parent, in_tree, is_trunk, points, grouped=None, reach: float = 0.35, near: float = 0.02, parent_near: float = 0.06
+):
     """Each branch fork moved to where the axes of its arms meet.
 
     A fork node is the centre of whichever cluster or slice holds the fork: beyond it along the
     parent and pulled towards the side branch, whose base points it shares. Each arm (the parent
     upstream, every child down its heaviest path) has an axis: the principal line of its nodes
-    between ``near`` and ``reach`` from the node, past the mixed region. The fork goes to the point
-    nearest to all arm axes in the least-squares sense, when that is at most ``reach`` from where it was.
+    between ``near`` and ``reach`` from the node, past the mixed region; with ``grouped`` (the points
+    by node), the axis of a cylinder fitted to those nodes' points, where one fits. The fork goes to
+    the point nearest to all arm axes in the least-squares sense, when that is at most ``reach``
+    from where it was.
     """
     children, heaviest, up = _walkers(parent, in_tree, is_trunk, points)
     out = xyz.copy()
@@ -367,12 +382,14 @@ def _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points, reach: float =
             continue
         lines = []
         for first, step, lo in [(up(int(f)), up, parent_near)] + [(c, heaviest, near) for c in children[f]]:
-            arm = _arm(int(f), first, step, xyz, lo, reach + lo - near)
-            if len(arm) < 2:
+            ids = _arm(int(f), first, step, xyz, lo, reach + lo - near)
+            if len(ids) < 2:
                 continue
+            arm = xyz[ids]
             centre = arm.mean(axis=0)
             v = np.linalg.svd(arm - centre, full_matrices=False)[2][0]
-            lines.append((centre, v))
+            fitted = None if grouped is None else _fitted_axis(ids, grouped, v)
+            lines.append(fitted if fitted is not None else (centre, v))
         if len(lines) < 2:
             continue
         x = _meeting_point(lines)
