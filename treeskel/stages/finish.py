@@ -46,8 +46,21 @@ class NodeSet:
     trunk_chain: np.ndarray
 
 
+def _carried(points: np.ndarray, parent: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Points each node carries: its own and those of every node beyond it (nodes in ``mask``)."""
+    weight = points.astype(float).copy()
+    for v in depth_order(parent, mask)[::-1]:
+        if parent[v] >= 0:
+            weight[parent[v]] += weight[v]
+    return weight
+
+
 def _heaviest_path(b: int, centres, children, weight) -> list[int]:
-    """Nodes from b along its heaviest children for about 25 cm, b first."""
+    """Nodes from b for about 25 cm, b first, each the child of the last with the most ``weight``.
+
+    Junctions follow the points each child carries (:func:`_carried`), so the path stays on the
+    branch where a side shoot's first node holds more points than the branch's next one.
+    """
     path, length = [b], 0.0
     while length < _DIRECTION_LENGTH and children[path[-1]]:
         cur = path[-1]
@@ -183,9 +196,10 @@ def finish_nodes(
         children = children_lists(parent, in_tree & ~is_trunk)
         height = (trunk.top - t_foot) / n_trunk  # the slice height
         junctions: list[tuple[float, int]] = []
+        carried = _carried(points, parent, in_tree & ~is_trunk)
         for b in lead.base_nodes:
             s = int(parent[b])
-            path = _heaviest_path(int(b), centres, children, points)
+            path = _heaviest_path(int(b), centres, children, carried)
             base, direction = centres[b], centres[path[-1]] - centres[b]
             fitted = None if grouped is None or not junction_fit or len(path) < 2 else _fitted_axis(path, grouped, direction)
             if fitted is not None:
@@ -282,10 +296,7 @@ def _closest_on_first(p, u, q, v):
 def _walkers(parent, in_tree, is_trunk, points):
     """Children lists, and the steps to a node's heaviest child (by points carried) and to its parent (None at an end)."""
     children = children_lists(parent, in_tree)
-    weight = points.astype(float).copy()
-    for v in depth_order(parent, in_tree & ~is_trunk)[::-1]:
-        if parent[v] >= 0:
-            weight[parent[v]] += weight[v]
+    weight = _carried(points, parent, in_tree & ~is_trunk)
 
     def heaviest(v):
         return max(children[v], key=lambda c: (weight[c], -c)) if children[v] else None
