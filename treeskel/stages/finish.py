@@ -46,30 +46,6 @@ class NodeSet:
     trunk_chain: np.ndarray
 
 
-def _carried(points: np.ndarray, parent: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Points each node carries: its own and those of every node beyond it (nodes in ``mask``)."""
-    weight = points.astype(float).copy()
-    for v in depth_order(parent, mask)[::-1]:
-        if parent[v] >= 0:
-            weight[parent[v]] += weight[v]
-    return weight
-
-
-def _heaviest_path(b: int, centres, children, weight) -> list[int]:
-    """Nodes from b for about 25 cm, b first, each the child of the last with the most ``weight``.
-
-    Junctions follow the points each child carries (:func:`_carried`), so the path stays on the
-    branch where a side shoot's first node holds more points than the branch's next one.
-    """
-    path, length = [b], 0.0
-    while length < _DIRECTION_LENGTH and children[path[-1]]:
-        cur = path[-1]
-        nxt = max(children[cur], key=lambda c: (weight[c], -c))
-        length += float(np.linalg.norm(centres[nxt] - centres[cur]))
-        path.append(nxt)
-    return path
-
-
 def _fitted_axis(nodes: list[int], grouped, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """A point on and the direction of the axis of a cylinder fitted to the points of ``nodes``.
 
@@ -179,7 +155,8 @@ def finish_nodes(
         new["points"].append(0)
         return n + len(new["xyz"]) - 1
 
-    grouped = None if point_xyz is None else points_by_node(np.asarray(point_xyz, float), node_of_point, n)
+    fits = (junction_fit and refine_trunk) or (fork_fit and place_forks == "arm_meeting")
+    grouped = points_by_node(np.asarray(point_xyz, float), node_of_point, n) if point_xyz is not None and fits else None
     axis, p0 = trunk.cylinder.axis, trunk.cylinder.point
     t_slice = (trunk.centres - p0) @ axis
     chain_t = list(t_slice)
@@ -193,13 +170,14 @@ def finish_nodes(
         poly_t = np.concatenate([[t_foot], t_slice])
         poly_xyz = np.vstack([trunk.foot, trunk.centres])
         poly_r = np.concatenate([[trunk.radii[0]], trunk.radii])
-        children = children_lists(parent, in_tree & ~is_trunk)
+        # Along the child carrying the most points with everything beyond it: a side shoot's first
+        # node near the base can hold more points than the branch's next one.
+        _, heaviest, _ = _walkers(parent, in_tree, is_trunk, points)
         height = (trunk.top - t_foot) / n_trunk  # the slice height
         junctions: list[tuple[float, int]] = []
-        carried = _carried(points, parent, in_tree & ~is_trunk)
         for b in lead.base_nodes:
             s = int(parent[b])
-            path = _heaviest_path(int(b), centres, children, carried)
+            path = _walk_path(int(b), heaviest, _DIRECTION_LENGTH, centres)
             base, direction = centres[b], centres[path[-1]] - centres[b]
             fitted = None if grouped is None or not junction_fit or len(path) < 2 else _fitted_axis(path, grouped, direction)
             if fitted is not None:
@@ -272,16 +250,21 @@ def finish_nodes(
     return NodeSet(xyz, parent, is_trunk, leading, radius, points, in_tree, chain)
 
 
-def _walk(start, step, limit, xyz):
-    """Follow ``step(node)`` from ``start`` for about ``limit`` metres; returns the last node reached."""
-    cur, length = start, 0.0
+def _walk_path(start, step, limit, xyz) -> list[int]:
+    """Follow ``step(node)`` from ``start`` for about ``limit`` metres; returns the nodes passed, ``start`` first."""
+    path, length = [start], 0.0
     while length < limit:
-        nxt = step(cur)
+        nxt = step(path[-1])
         if nxt is None:
             break
-        length += float(np.linalg.norm(xyz[nxt] - xyz[cur]))
-        cur = nxt
-    return cur
+        length += float(np.linalg.norm(xyz[nxt] - xyz[path[-1]]))
+        path.append(nxt)
+    return path
+
+
+def _walk(start, step, limit, xyz):
+    """The last node :func:`_walk_path` reaches."""
+    return _walk_path(start, step, limit, xyz)[-1]
 
 
 def _closest_on_first(p, u, q, v):
@@ -296,7 +279,10 @@ def _closest_on_first(p, u, q, v):
 def _walkers(parent, in_tree, is_trunk, points):
     """Children lists, and the steps to a node's heaviest child (by points carried) and to its parent (None at an end)."""
     children = children_lists(parent, in_tree)
-    weight = _carried(points, parent, in_tree & ~is_trunk)
+    weight = points.astype(float).copy()
+    for v in depth_order(parent, in_tree & ~is_trunk)[::-1]:
+        if parent[v] >= 0:
+            weight[parent[v]] += weight[v]
 
     def heaviest(v):
         return max(children[v], key=lambda c: (weight[c], -c)) if children[v] else None
