@@ -8,11 +8,13 @@ graph over them) at ``bench/results/real/<folder>-<name>.png``.
 Usage::
 
     .venv/bin/python bench/real_clouds.py [--data ../shared/data/trees] [--models DIR] [--only NAME]
+        [--params '{"branches": {"circle_radii": []}}']
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 import traceback
@@ -23,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from treeskel import io, modelstore  # noqa: E402
 from treeskel.errors import TreeskelError  # noqa: E402
+from treeskel.params import PipelineParams  # noqa: E402
 from treeskel.pipeline import run  # noqa: E402
 from treeskel.render.png import render  # noqa: E402
 
@@ -33,12 +36,14 @@ def main(argv=None) -> int:
     ap.add_argument("--models")
     ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "real"))
     ap.add_argument("--only", help="run only clouds whose name contains this")
+    ap.add_argument("--params", default="{}", help="pipeline parameters, JSON (models trained for them)")
     args = ap.parse_args(argv)
     data, out = Path(args.data), Path(args.out)
     if not data.is_dir():
         print(f"no data at {data}", file=sys.stderr)
         return 1
     models = modelstore.load(args.models) if args.models else modelstore.load_default()
+    params = PipelineParams.model_validate(json.loads(args.params))
     clouds = sorted(data.glob("*/ply/*.ply"))
     failures = 0
     for path in clouds:
@@ -48,7 +53,7 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         try:
             cloud = io.read(path)
-            result = run(cloud, models=models)
+            result = run(cloud, params, models=models)
         except TreeskelError as err:
             print(f"{name:40s} error: {err}")
             continue

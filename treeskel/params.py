@@ -96,6 +96,12 @@ class BranchClassifierParams(BaseModel):
         description="Neighbour counts relative to the cloud's own sampling density, so one model serves sparse and dense "
         "clouds; False: raw counts as CloudCompare computes them (paper).",
     )
+    circle_radii: tuple[float, ...] = Field(
+        (0.03, 0.045), max_length=4,
+        description="Radii at which the branch forest also sees the wood's cross-section: a circle fitted across the "
+        "local axis (radius, residual, sector cover; treeskel.stages.cross_section), m; the models are trained for "
+        "these radii. Empty: the 20 features of Table 1 alone (paper).",
+    )
     predict_voxel: float = Field(
         0.02, ge=0, le=0.2,
         description="Classify voxels of this edge (mean features; faster and on synthetic trees slightly more accurate) instead of points, m; 0: every point (paper).",
@@ -119,6 +125,13 @@ class BranchClassifierParams(BaseModel):
     def _context_radii(cls, v: tuple[float, ...]) -> tuple[float, ...]:
         if any(not 0 < r <= 1 for r in v) or list(v) != sorted(set(v)):
             raise ValueError("context_radii must be increasing, distinct and in (0, 1] m")
+        return v
+
+    @field_validator("circle_radii")
+    @classmethod
+    def _circle_radii(cls, v: tuple[float, ...]) -> tuple[float, ...]:
+        if any(not 0.01 <= r <= 0.15 for r in v) or list(v) != sorted(set(v)):
+            raise ValueError("circle_radii must be increasing, distinct and in [0.01, 0.15] m")
         return v
 
 

@@ -3,7 +3,7 @@
 :func:`run` subsamples (5 mm), levels on the ground plane, removes ground (forest), colour noise
 (forest, when the cloud has colour), statistical outliers and disconnected bits, fits the trunk
 cylinder and splits the remaining wood into major and minor branches (forest on the Table 1
-features, its calls read again in their neighbourhood by the context forest where the cloud is like
+features and the wood's cross-section, its calls read again in their neighbourhood by the context forest where the cloud is like
 its training trees). Everything after it (trunk, nodes, graph, leading branches) works on its result.
 
 Labels of :attr:`Preprocessed.labels`: ``GROUND``, ``NOISE``, ``MINOR``, and ``UNASSIGNED`` for
@@ -78,7 +78,7 @@ class Preprocessed:
 
 def model_feature_names(params: PipelineParams) -> dict[str, tuple[str, ...]]:
     """The feature names each model role must have been trained on to serve ``params``."""
-    branches = features.feature_names(params.branches.normalise_counts)
+    branches = features.feature_names(params.branches.normalise_counts, params.branches.circle_radii)
     return {"ground": ground_filter.FEATURE_NAMES, "colour_noise": colour_noise.FEATURE_NAMES, "branches": branches,
             "branch_context": branches + context_names(params.branches.context_radii)}  # fmt: skip
 
@@ -217,7 +217,10 @@ def run(
     finished("cylinder")
 
     bp = params.branches
-    X = features.compute(xyz[tree], bp.radii, bp.feature_grids, cylinder, normalise_counts=bp.normalise_counts)
+    X = features.compute(
+        xyz[tree], bp.radii, bp.feature_grids, cylinder, normalise_counts=bp.normalise_counts,
+        circle_radii=bp.circle_radii, circle_grid=bp.predict_voxel,
+    )
     finished("features")
 
     floor = float(models.branch_context.metadata.get("min_typical_confidence", 0.0))

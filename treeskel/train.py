@@ -41,7 +41,8 @@ DEFAULT_ROWS = 8_000
 #: Bumped whenever the training rows or targets change: ``treeskel train --if-missing`` retrains
 #: synthetic models of an older version. 2: fringe-dominated voxels are minor targets. 3: the
 #: context forest (``branch_context``) joins the set. 4: 32 trees of 8000 rows (was 12 of 4000).
-TRAINING_VERSION = 4
+#: 5: the branch forests also learn the cross-section columns (``branches.circle_radii``).
+TRAINING_VERSION = 5
 
 
 def synthetic_tree(seed: int, points: tuple[int, int] = (80_000, 1_200_000)):
@@ -119,7 +120,8 @@ def training_rows(
         cyl = fit_trunk(xyz[ctx], params.cylinder, seed=params.seed)
         X = features.compute(
             xyz[ctx], params.branches.radii, params.branches.feature_grids, cyl,
-            normalise_counts=params.branches.normalise_counts,
+            normalise_counts=params.branches.normalise_counts, circle_radii=params.branches.circle_radii,
+            circle_grid=params.branches.predict_voxel,
         )
         Xv, inverse, centroids, counts = branch_classifier.voxel_table(xyz[ctx], X, params.branches.predict_voxel)
         # Target: at least half of the voxel's points are major wood. Voxels of fringe alone, and

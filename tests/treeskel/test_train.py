@@ -183,3 +183,24 @@ def test_synthetic_trees_made_in_parallel_give_the_rows_made_in_turn():
         for role in rows1:
             assert np.array_equal(rows1[role][0], rows2[role][0]) and np.array_equal(rows1[role][1], rows2[role][1])
         assert np.array_equal(vox1.X, vox2.X)
+
+
+def test_branch_forests_learn_the_cross_section_columns_and_other_radii_are_unusable(trained):
+    import argparse
+
+    from treeskel.cli.train import _unusable
+    from treeskel.stages.cross_section import feature_names as circle_names
+
+    d, _ = trained
+    ms = modelstore.load(d)
+    assert ms.branches.feature_names[-6:] == circle_names(TINY.branches.circle_radii)
+    assert len(ms.branches.feature_names) == 26
+    assert "branches model was trained on other features" in _unusable(
+        d, PipelineParams.model_validate({"branches": {"circle_radii": []}})
+    )
+    p = argparse.ArgumentParser()
+    train_cli.register(p.add_subparsers())
+    args = p.parse_args(["train", "--out", str(d / "never"), "--circle-radii", "0.3"])
+    with pytest.raises(ParameterError, match="circle-radii"):
+        args.func(args)
+    assert p.parse_args(["train", "--circle-radii", "none"]).circle_radii == ()

@@ -52,6 +52,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="radii (m) of the context forest's neighbourhoods, or 'none' (default: 0.03,0.06,0.12); "
         "jobs must then use the same branches.context_radii",
     )
+    p.add_argument(
+        "--circle-radii", type=_radii, default=None, metavar="R1,R2,...",
+        help="radii (m) of the branch forests' cross-section columns, or 'none' for Table 1 alone, the paper's "
+        "(default: 0.03,0.045); jobs must then use the same branches.circle_radii",
+    )
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -69,12 +74,15 @@ def _params(args: argparse.Namespace):
     from treeskel.errors import ParameterError
     from treeskel.params import PipelineParams
 
-    if args.context_radii is None:
-        return PipelineParams()
+    branches = {}
+    for option in ("context_radii", "circle_radii"):
+        if getattr(args, option, None) is not None:
+            branches[option] = getattr(args, option)
     try:
-        return PipelineParams.model_validate({"branches": {"context_radii": args.context_radii}})
+        return PipelineParams.model_validate({"branches": branches})
     except ValueError as err:
-        raise ParameterError(f"--context-radii: {err.errors()[0]['msg']}") from None
+        option = "--" + str(err.errors()[0]["loc"][-1]).replace("_", "-")
+        raise ParameterError(f"{option}: {err.errors()[0]['msg']}") from None
 
 
 def _unusable(directory: Path, params=None) -> str | None:

@@ -1,4 +1,5 @@
-"""Stage 6b: the major/minor branch random forest on the Table 1 features.
+"""Stage 6b: the major/minor branch random forest on the Table 1 features (and, by default, the
+cross-section columns of :mod:`treeskel.stages.cross_section` after them).
 
 The paper's forest has 200 trees of depth 30 and a minimum split of 10 (``BranchClassifierParams``).
 Class 1 is major (trunk and leading-branch wood, kept for the skeleton), class 0 minor (shoots and
@@ -88,8 +89,8 @@ def classify(model, X: np.ndarray, xyz: np.ndarray | None = None, voxel: float =
     Parameters
     ----------
     model : fitted classifier, class 1 major
-    X : ndarray of shape (n, 20)
-        Table 1 features of the points.
+    X : ndarray of shape (n, f)
+        Features of the points (:func:`treeskel.stages.features.compute`).
     xyz : ndarray of shape (n, 3), optional
         Needed when ``voxel > 0``.
     voxel : float

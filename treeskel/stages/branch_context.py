@@ -2,7 +2,7 @@
 
 The first forest (:mod:`treeskel.stages.branch_classifier`) calls every voxel on its own features.
 Its mistakes come in patches: a few voxels of a shoot look like a thick branch, a stretch of a
-sparse branch end looks like a shoot. A second forest sees, beside the voxel's own 20 features and
+sparse branch end looks like a shoot. A second forest sees, beside the voxel's own features and
 the first forest's probability, what the first forest said around it: at each radius of
 ``BranchClassifierParams.context_radii``, the point-weighted mean probability, the share of points
 called major and the highest probability among the voxels within that radius. It learns which
@@ -163,8 +163,8 @@ def classify(first, context, X, xyz, voxel: float, radii, min_typical: float = 0
     Parameters
     ----------
     first, context : fitted classifiers (class 1 major)
-    X : ndarray of shape (n, 20)
-        Table 1 features of the points.
+    X : ndarray of shape (n, f)
+        Features of the points (:func:`treeskel.stages.features.compute`).
     xyz : ndarray of shape (n, 3)
     voxel : float
         Voxel edge the forests classify (0: every point).

@@ -18,6 +18,10 @@ cylinder distance             distance to the trunk cylinder's axis minus its ra
                               inside), 0 for every point when no trunk was found
 ============================  ===========================================
 
+Beyond Table 1, ``circle_radii`` adds the branch's cross-section at each of those radii
+(:mod:`treeskel.stages.cross_section`: fitted radius, residual and sector cover, three columns per
+radius after the 20), evaluated at the centroids of the ``circle_grid`` voxels the forest classifies.
+
 Scaling: a radius is evaluated on voxel centroids of edge ``grid`` (``BranchClassifierParams
 .feature_grids``, default r/4 from 4 cm on, the 5 mm subsample itself at 2 cm), each centroid
 weighted by the points it stands for, so counts and covariances keep the full density while a query
@@ -38,6 +42,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from treeskel.stages import cross_section
 from treeskel.stages.grid import radius_moments, voxel_centroids
 
 FEATURE_NAMES = (
@@ -54,14 +59,16 @@ FEATURE_NAMES = (
 )  # fmt: skip
 
 #: Bumped whenever a feature's definition changes: models trained on another version are refused.
-FEATURES_VERSION = 2
+FEATURES_VERSION = 3
 
 
-def feature_names(normalise_counts: bool = True) -> tuple[str, ...]:
-    """Column names of :func:`compute`; relative counts are named ``relative_neighbours_<r>``."""
-    if not normalise_counts:
-        return FEATURE_NAMES
-    return tuple(f"relative_{n}" if n.startswith("neighbours_") else n for n in FEATURE_NAMES)
+def feature_names(normalise_counts: bool = True, circle_radii=()) -> tuple[str, ...]:
+    """Column names of :func:`compute`; relative counts are named ``relative_neighbours_<r>``, the
+    cross-section columns follow (:func:`treeskel.stages.cross_section.feature_names`)."""
+    names = FEATURE_NAMES
+    if normalise_counts:
+        names = tuple(f"relative_{n}" if n.startswith("neighbours_") else n for n in FEATURE_NAMES)
+    return names + cross_section.feature_names(circle_radii)
 
 
 def count_scale(xyz: np.ndarray, k: int = 8) -> float:
@@ -112,8 +119,11 @@ def compute(
     cylinder=None,
     progress=None,
     normalise_counts: bool = False,
+    circle_radii=(),
+    circle_grid: float = 0.0,
 ) -> np.ndarray:
-    """The Table 1 feature matrix, shape (n, 20), float32, columns in :data:`FEATURE_NAMES` order.
+    """The Table 1 feature matrix, shape (n, 20 + 3 * len(circle_radii)), float32, columns in
+    :func:`feature_names` order.
 
     Parameters
     ----------
@@ -132,9 +142,14 @@ def compute(
         share of a flat disc of radius r that is filled, independent of how densely the cloud was
         sampled (on a twig thinner than r it falls with the twig's radius). False: raw counts
         (CloudCompare, paper).
+    circle_radii : floats
+        Neighbourhood radii of the cross-section columns, m; empty: Table 1 alone (paper).
+    circle_grid : float
+        Voxel edge whose centroids the cross-section is fitted at (each point takes its voxel's
+        values; 0: at every point), m.
     """
     xyz = np.asarray(xyz, dtype=np.float64)
-    out = np.zeros((len(xyz), len(FEATURE_NAMES)), dtype=np.float32)
+    out = np.zeros((len(xyz), len(FEATURE_NAMES) + 3 * len(circle_radii)), dtype=np.float32)
     if len(xyz) == 0:
         return out
     spacing = count_scale(xyz) if normalise_counts else None
@@ -163,6 +178,15 @@ def compute(
         if progress is not None:
             progress((level + 1) / 5)
     out[:, col["cylinder_distance"]] = cylinder_distance(xyz, cylinder)
+    if len(circle_radii):
+        if circle_grid > 0:
+            query, _, inverse = voxel_centroids(xyz, circle_grid)
+        else:
+            query, inverse = xyz, np.arange(len(xyz))
+        weights = np.ones(len(xyz))
+        for k, radius in enumerate(circle_radii):
+            start = len(FEATURE_NAMES) + 3 * k
+            out[:, start : start + 3] = cross_section.circle_features(query, xyz, weights, radius)[inverse]
     if progress is not None:
         progress(1.0)
     return out
