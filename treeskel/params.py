@@ -192,9 +192,12 @@ class TrunkParams(BaseModel):
         "the whole connected tube as trunk (the paper's behaviour).",
     )
     crown_ratio: float = Field(
-        1.0, gt=0, le=100,
-        description="The stem ends at the first slice where the points in that shell outnumber the trunk points by this "
-        "factor (scaffolds leave there).",
+        1.2, gt=0, le=100,
+        description="The stem ends at the first slice where the major-wood points in that shell outnumber the trunk "
+        "points by this factor (scaffolds leave there). 1.2 rather than 1: with the cross-section columns the forest "
+        "calls more of a scaffold's base major, and at 1 the stem of two real orchard-sized clouds (rtwig, pytlidar "
+        "tree_2) ended at the first scaffold, its continuation and every scaffold above taken for one leading branch; "
+        "on 48 synthetic trees 1 and 1.2 score within 0.15 points.",
     )
     top_fork_share: float = Field(
         0.15, ge=0, le=0.5,

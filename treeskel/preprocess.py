@@ -86,6 +86,19 @@ def model_feature_names(params: PipelineParams) -> dict[str, tuple[str, ...]]:
 def _check_features(model: StoredModel, names: tuple[str, ...]) -> None:
     if not model.feature_names or tuple(model.feature_names) == tuple(names):
         return
+
+    def table_1(cols) -> tuple[str, ...]:
+        return tuple(c for c in cols if not c.startswith("circle_"))
+
+    def circles(cols) -> str:
+        return ", ".join(c[len("circle_radius_"):] + " cm" for c in cols if c.startswith("circle_radius_")) or "none"
+
+    if table_1(model.feature_names) == table_1(names):
+        raise ModelError(
+            f"the {model.info.name} model was trained for cross-section radii {circles(model.feature_names)}, not "
+            f"{circles(names)}; set branches.circle_radii to those radii or train models for these "
+            "(`treeskel train --circle-radii`)"
+        )
     if "p_major" in names and tuple(model.feature_names[: names.index("p_major") + 1]) == names[: names.index("p_major") + 1]:
         def radii(cols) -> str:
             return ", ".join(c[len("mean_p_"):] for c in cols if c.startswith("mean_p_")) or "none"
@@ -219,7 +232,7 @@ def run(
     bp = params.branches
     X = features.compute(
         xyz[tree], bp.radii, bp.feature_grids, cylinder, normalise_counts=bp.normalise_counts,
-        circle_radii=bp.circle_radii, circle_grid=bp.predict_voxel,
+        circle_radii=bp.circle_radii,
     )
     finished("features")
 

@@ -121,7 +121,6 @@ def training_rows(
         X = features.compute(
             xyz[ctx], params.branches.radii, params.branches.feature_grids, cyl,
             normalise_counts=params.branches.normalise_counts, circle_radii=params.branches.circle_radii,
-            circle_grid=params.branches.predict_voxel,
         )
         Xv, inverse, centroids, counts = branch_classifier.voxel_table(xyz[ctx], X, params.branches.predict_voxel)
         # Target: at least half of the voxel's points are major wood. Voxels of fringe alone, and

@@ -77,6 +77,10 @@ def test_deterministic_and_errors(models, tree):
     other = SMALL.model_copy(update={"branches": SMALL.branches.model_copy(update={"context_radii": (0.05,)})})
     with pytest.raises(ModelError, match="context radii"):
         preprocess.run(cloud, other, models)
+    # and the branch forests for their cross-section radii: the message names both sets
+    table_1 = SMALL.model_copy(update={"branches": SMALL.branches.model_copy(update={"circle_radii": ()})})
+    with pytest.raises(ModelError, match=r"cross-section radii 3 cm, 4.5 cm, not none.*circle_radii"):
+        preprocess.run(cloud, table_1, models)
 
 
 def test_the_context_forest_runs_only_on_clouds_like_its_training_trees(models, tree):

@@ -71,12 +71,34 @@ def test_too_few_points_give_zeros_and_moving_the_cloud_changes_nothing():
 
 
 def test_weights_count_as_points():
+    # a 10 mm branch with a 5 mm twig along it: weighting the twig's points three times is the same as
+    # three copies of them, and pulls the fit towards the twig
     rng = np.random.default_rng(6)
-    bark = _bark(rng, 0.01, n=3000)
-    once = circle_features(_mid(bark)[:20], bark, np.ones(len(bark)), 0.03)
-    twice = circle_features(_mid(bark)[:20], np.vstack([bark, bark]), np.ones(2 * len(bark)), 0.03)
-    weighted = circle_features(_mid(bark)[:20], bark, np.full(len(bark), 2.0), 0.03)
-    assert np.allclose(twice, weighted, atol=1e-9) and np.allclose(once[:, 0], weighted[:, 0], atol=1e-9)
+    bark, twig = _bark(rng, 0.01, n=3000), _bark(rng, 0.005, n=1500) + [0.0, 0.0, 0.0]
+    pts = np.vstack([bark, twig])
+    w = np.r_[np.ones(len(bark)), np.full(len(twig), 3.0)]
+    copies = np.vstack([bark, twig, twig, twig])
+    q = _mid(bark)[:20]
+    weighted = circle_features(q, pts, w, 0.03)
+    copied = circle_features(q, copies, np.ones(len(copies)), 0.03)
+    plain = circle_features(q, pts, np.ones(len(pts)), 0.03)
+    assert np.allclose(weighted, copied, atol=1e-9)
+    assert not np.allclose(weighted, plain, atol=1e-4)
+    # weight decides whether a neighbourhood has the 8 points a fit needs
+    few = _bark(rng, 0.01, n=6, length=0.01)
+    assert (circle_features(few[:1], few, np.ones(6), 0.03) == 0).all()
+    assert (circle_features(few[:1], few, np.full(6, 2.0), 0.03)[:, 0] > 0).all()
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_branches_along_any_axis(axis):
+    rng = np.random.default_rng(8)
+    bark = _bark(rng, 0.012, noise=0.0)
+    turned = np.roll(bark, axis - 2, axis=1)  # the branch along x, y or z exactly
+    mid = np.abs(turned[:, axis] - 0.2) < 0.1
+    f = circle_features(turned[mid][:50], turned, np.ones(len(turned)), 0.03)
+    assert np.isfinite(f).all()
+    assert np.allclose(f[:, 0], 0.012, atol=0.0015) and (f[:, 2] > 0.9).all()
 
 
 def test_columns_follow_table_1_and_take_their_voxel_values():
@@ -85,7 +107,7 @@ def test_columns_follow_table_1_and_take_their_voxel_values():
     names = all_feature_names(True, (0.03, 0.045))
     assert names[20:] == feature_names((0.03, 0.045)) == (
         "circle_radius_3", "circle_residual_3", "circle_cover_3", "circle_radius_4.5", "circle_residual_4.5", "circle_cover_4.5")
-    X = compute(bark, circle_radii=(0.03, 0.045), circle_grid=0.02)
+    X = compute(bark, circle_radii=(0.03, 0.045))
     assert X.shape == (len(bark), 26)
     assert np.allclose(compute(bark), X[:, :20])
     keys = np.floor((bark - bark.min(axis=0) + 0.02) / 0.02).astype(np.int64)

@@ -45,6 +45,10 @@ from treeskel.stages.grid import VoxelHash, _eig3, _lookup
 
 #: Columns per radius, in order.
 KINDS = ("circle_radius", "circle_residual", "circle_cover")
+#: Edge of the voxels at whose centroids the circles are fitted, m (each point takes its voxel's
+#: values): the branch forests' own voxel by default, and fixed, so the columns mean the same
+#: whatever ``predict_voxel`` a job uses.
+GRID = 0.02
 _SECTORS = 12
 _INLIER = 0.003
 _MIN_SCALE = 0.002
@@ -112,9 +116,9 @@ def _kasa(u, v, w):
     a00, a01, a02 = (w * u * u).sum(), (w * u * v).sum(), (w * u).sum()
     a11, a12, a22 = (w * v * v).sum(), (w * v).sum(), w.sum()
     b0, b1, b2 = -(w * u * zz).sum(), -(w * v * zz).sum(), -(w * zz).sum()
-    # Cramer's rule on the 3x3 normal equations
+    # Cramer's rule on the 3x3 normal equations; a (nearly) singular system, points on one line, fits none
     d = a00 * (a11 * a22 - a12 * a12) - a01 * (a01 * a22 - a12 * a02) + a02 * (a01 * a12 - a11 * a02)
-    if abs(d) < 1e-300:
+    if not abs(d) > 1e-12 * a00 * a11 * a22:
         return 0.0, 0.0, 0.0
     dd = (b0 * (a11 * a22 - a12 * a12) - a01 * (b1 * a22 - a12 * b2) + a02 * (b1 * a12 - a11 * b2)) / d
     ee = (a00 * (b1 * a22 - a12 * b2) - b0 * (a01 * a22 - a12 * a02) + a02 * (a01 * b2 - b1 * a02)) / d
@@ -151,10 +155,13 @@ def _circle_kernel(q, pts, w, cstart, cend, tkeys, tvals, bits, origin, cell, di
         c22 = (wp * d[:, 2] * d[:, 2]).sum() / sw - mz * mz
         l1 = _eig3(c00, c01, c02, c11, c12, c22)[0]
         ax, ay, az = _principal_axis(c00, c01, c02, c11, c12, c22, l1)
-        if abs(ax) < 0.9:
+        # e: the coordinate axis least parallel to the principal one, made orthogonal to it
+        if abs(ax) <= abs(ay) and abs(ax) <= abs(az):
+            ex, ey, ez = 1.0 - ax * ax, 0.0 - ax * ay, 0.0 - ax * az
+        elif abs(ay) <= abs(az):
             ex, ey, ez = 0.0 - ay * ax, 1.0 - ay * ay, 0.0 - ay * az
         else:
-            ex, ey, ez = 1.0 - ax * ax, 0.0 - ax * ay, 0.0 - ax * az
+            ex, ey, ez = 0.0 - az * ax, 0.0 - az * ay, 1.0 - az * az
         en = math.sqrt(ex * ex + ey * ey + ez * ez)
         ex, ey, ez = ex / en, ey / en, ez / en
         fx, fy, fz = ay * ez - az * ey, az * ex - ax * ez, ax * ey - ay * ex
@@ -166,9 +173,10 @@ def _circle_kernel(q, pts, w, cstart, cend, tkeys, tvals, bits, origin, cell, di
         rad = mean_res = cu = cv = 0.0
         res = np.zeros(m)
         for _ in range(3):
-            cu, cv, rad = _kasa(u, v, weight)
-            if rad <= 0:
-                break
+            fu, fv, fr = _kasa(u, v, weight)
+            if fr <= 0:
+                break  # a refit that fails keeps the fit before it
+            cu, cv, rad = fu, fv, fr
             res = np.abs(np.sqrt((u - cu) ** 2 + (v - cv) ** 2) - rad)
             mean_res = (wp * res).sum() / sw
             weight = wp / np.maximum(1.0, res / max(1.5 * mean_res, _MIN_SCALE))

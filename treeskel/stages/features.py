@@ -20,7 +20,7 @@ cylinder distance             distance to the trunk cylinder's axis minus its ra
 
 Beyond Table 1, ``circle_radii`` adds the branch's cross-section at each of those radii
 (:mod:`treeskel.stages.cross_section`: fitted radius, residual and sector cover, three columns per
-radius after the 20), evaluated at the centroids of the ``circle_grid`` voxels the forest classifies.
+radius after the 20), evaluated at the centroids of 2 cm voxels (:data:`~treeskel.stages.cross_section.GRID`).
 
 Scaling: a radius is evaluated on voxel centroids of edge ``grid`` (``BranchClassifierParams
 .feature_grids``, default r/4 from 4 cm on, the 5 mm subsample itself at 2 cm), each centroid
@@ -58,7 +58,8 @@ FEATURE_NAMES = (
     "cylinder_distance",
 )  # fmt: skip
 
-#: Bumped whenever a feature's definition changes: models trained on another version are refused.
+#: Bumped whenever a feature's definition changes; recorded with every model (models are matched to
+#: this treeskel by their feature names, which change with the definitions that matter).
 FEATURES_VERSION = 3
 
 
@@ -120,7 +121,6 @@ def compute(
     progress=None,
     normalise_counts: bool = False,
     circle_radii=(),
-    circle_grid: float = 0.0,
 ) -> np.ndarray:
     """The Table 1 feature matrix, shape (n, 20 + 3 * len(circle_radii)), float32, columns in
     :func:`feature_names` order.
@@ -144,9 +144,6 @@ def compute(
         (CloudCompare, paper).
     circle_radii : floats
         Neighbourhood radii of the cross-section columns, m; empty: Table 1 alone (paper).
-    circle_grid : float
-        Voxel edge whose centroids the cross-section is fitted at (each point takes its voxel's
-        values; 0: at every point), m.
     """
     xyz = np.asarray(xyz, dtype=np.float64)
     out = np.zeros((len(xyz), len(FEATURE_NAMES) + 3 * len(circle_radii)), dtype=np.float32)
@@ -179,10 +176,7 @@ def compute(
             progress((level + 1) / 5)
     out[:, col["cylinder_distance"]] = cylinder_distance(xyz, cylinder)
     if len(circle_radii):
-        if circle_grid > 0:
-            query, _, inverse = voxel_centroids(xyz, circle_grid)
-        else:
-            query, inverse = xyz, np.arange(len(xyz))
+        query, _, inverse = voxel_centroids(xyz, cross_section.GRID)
         weights = np.ones(len(xyz))
         for k, radius in enumerate(circle_radii):
             start = len(FEATURE_NAMES) + 3 * k
