@@ -19,6 +19,14 @@ TINY = PipelineParams.model_validate(
 KW = dict(n_trees=2, params=TINY, rows_per_tree=2000, tree_points=(20000, 30000))
 
 
+def _train_parser():
+    import argparse
+
+    p = argparse.ArgumentParser()
+    train_cli.register(p.add_subparsers())
+    return p
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     d = tmp_path_factory.mktemp("models")
@@ -85,11 +93,8 @@ def test_missing_tampered_and_untrusted(trained, tmp_path):
 
 
 def test_cli_if_missing_and_bad_arguments(trained, capsys):
-    import argparse
-
     d, _ = trained
-    p = argparse.ArgumentParser()
-    train_cli.register(p.add_subparsers())
+    p = _train_parser()
     args = p.parse_args(["train", "--out", str(d), "--if-missing"])
     assert args.func(args) == 0
     assert "already present" in capsys.readouterr().out
@@ -148,8 +153,6 @@ def test_cli_if_missing_retrains_outdated(trained, tmp_path):
 
 
 def test_models_without_a_context_forest_or_for_other_radii_are_unusable(trained, tmp_path):
-    import argparse
-
     from treeskel.cli.train import _unusable
 
     d, _ = trained
@@ -163,8 +166,7 @@ def test_models_without_a_context_forest_or_for_other_radii_are_unusable(trained
     assert not modelstore.exists(old)
     with pytest.raises(ModelError, match="branch_context model is missing"):
         modelstore.load(old)
-    p = argparse.ArgumentParser()
-    train_cli.register(p.add_subparsers())
+    p = _train_parser()
     args = p.parse_args(["train", "--out", str(tmp_path / "new"), "--context-radii", "0.1,0.05"])
     with pytest.raises(ParameterError, match="context-radii"):
         args.func(args)
@@ -186,8 +188,6 @@ def test_synthetic_trees_made_in_parallel_give_the_rows_made_in_turn():
 
 
 def test_branch_forests_learn_the_cross_section_columns_and_other_radii_are_unusable(trained):
-    import argparse
-
     from treeskel.cli.train import _unusable
     from treeskel.stages.cross_section import feature_names as circle_names
 
@@ -198,8 +198,7 @@ def test_branch_forests_learn_the_cross_section_columns_and_other_radii_are_unus
     assert "branches model was trained on other features" in _unusable(
         d, PipelineParams.model_validate({"branches": {"circle_radii": []}})
     )
-    p = argparse.ArgumentParser()
-    train_cli.register(p.add_subparsers())
+    p = _train_parser()
     args = p.parse_args(["train", "--out", str(d / "never"), "--circle-radii", "0.3"])
     with pytest.raises(ParameterError, match="circle-radii"):
         args.func(args)

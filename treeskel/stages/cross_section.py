@@ -41,7 +41,7 @@ import math
 import numba as nb
 import numpy as np
 
-from treeskel.stages.grid import VoxelHash, _eig3, _lookup
+from treeskel.stages.grid import VoxelHash, _eig3, _lookup, eigenvector3
 
 #: Columns per radius, in order.
 KINDS = ("circle_radius", "circle_residual", "circle_cover")
@@ -58,26 +58,6 @@ _MAX_RADIUS = 0.2
 def feature_names(radii) -> tuple[str, ...]:
     """Column names of :func:`compute` for ``radii`` (m), e.g. ``circle_radius_3``."""
     return tuple(f"{k}_{100 * r:g}" for r in radii for k in KINDS)
-
-
-@nb.njit(cache=True, inline="always")
-def _principal_axis(c00, c01, c02, c11, c12, c22, l1):
-    """Unit eigenvector of the symmetric 3x3 matrix for its eigenvalue l1 (cross of two rows of C - l1 I)."""
-    r0 = (c00 - l1, c01, c02)
-    r1 = (c01, c11 - l1, c12)
-    r2 = (c02, c12, c22 - l1)
-    best = (0.0, 0.0, 1.0)
-    bn = 0.0
-    for a, b in ((r0, r1), (r0, r2), (r1, r2)):
-        x = a[1] * b[2] - a[2] * b[1]
-        y = a[2] * b[0] - a[0] * b[2]
-        z = a[0] * b[1] - a[1] * b[0]
-        n = x * x + y * y + z * z
-        if n > bn:
-            bn = n
-            best = (x, y, z)
-    n = math.sqrt(bn) if bn > 0 else 1.0
-    return best[0] / n, best[1] / n, best[2] / n
 
 
 @nb.njit(cache=True)
@@ -154,7 +134,7 @@ def _circle_kernel(q, pts, w, cstart, cend, tkeys, tvals, bits, origin, cell, di
         c12 = (wp * d[:, 1] * d[:, 2]).sum() / sw - my * mz
         c22 = (wp * d[:, 2] * d[:, 2]).sum() / sw - mz * mz
         l1 = _eig3(c00, c01, c02, c11, c12, c22)[0]
-        ax, ay, az = _principal_axis(c00, c01, c02, c11, c12, c22, l1)
+        ax, ay, az = eigenvector3(c00, c01, c02, c11, c12, c22, l1)
         # e: the coordinate axis least parallel to the principal one, made orthogonal to it
         if abs(ax) <= abs(ay) and abs(ax) <= abs(az):
             ex, ey, ez = 1.0 - ax * ax, 0.0 - ax * ay, 0.0 - ax * az
@@ -215,8 +195,7 @@ def circle_features(query: np.ndarray, points: np.ndarray, weights: np.ndarray, 
         return np.zeros((len(query), 3))
     grid = VoxelHash(points, radius)
     w_sorted = np.ascontiguousarray(np.asarray(weights, dtype=np.float64)[grid.order])
-    qijk = np.floor((query - grid.origin) / grid.cell).astype(np.int64)
-    qorder = np.argsort((qijk[:, 0] * grid.dims[1] + qijk[:, 1]) * grid.dims[2] + qijk[:, 2], kind="stable")
+    qorder = grid.query_order(query)
     out_sorted = _circle_kernel(
         np.ascontiguousarray(query[qorder]), grid.sorted_xyz, w_sorted, grid.cell_start, grid.cell_end,
         grid.tkeys, grid.tvals, grid.bits, grid.origin, grid.cell, grid.dims, radius * radius,

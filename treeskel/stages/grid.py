@@ -92,6 +92,11 @@ class VoxelHash:
         self.tkeys, self.tvals = _build_table(self.cell_keys, self.bits)
         self.sorted_xyz = xyz[self.order]
 
+    def query_order(self, query: np.ndarray) -> np.ndarray:
+        """An order of ``query`` by the cube each lies in: queries visited so keep the neighbour runs in cache."""
+        qijk = np.floor((query - self.origin) / self.cell).astype(np.int64)
+        return np.argsort((qijk[:, 0] * self.dims[1] + qijk[:, 1]) * self.dims[2] + qijk[:, 2], kind="stable")
+
 
 @nb.njit(cache=True, inline="always")
 def _eig3(c00, c01, c02, c11, c12, c22):
@@ -114,10 +119,16 @@ def _eig3(c00, c01, c02, c11, c12, c22):
     e1 = q + 2.0 * p * math.cos(phi)
     e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
     e2 = 3.0 * q - e1 - e3
-    # Eigenvector of e3: cross products of rows of (C - e3 I); take the best conditioned.
-    a00 = c00 - e3
-    a11 = c11 - e3
-    a22 = c22 - e3
+    return e1, max(e2, 0.0), max(e3, 0.0), abs(eigenvector3(c00, c01, c02, c11, c12, c22, e3)[2])
+
+
+@nb.njit(cache=True, inline="always")
+def eigenvector3(c00, c01, c02, c11, c12, c22, lam):
+    """Unit eigenvector of a symmetric 3x3 matrix for its eigenvalue ``lam``: the best conditioned cross
+    product of two rows of (C - lam I); (0, 0, 1) when all of them vanish."""
+    a00 = c00 - lam
+    a11 = c11 - lam
+    a22 = c22 - lam
     x0 = c01 * c12 - c02 * a11
     y0 = c02 * c01 - a00 * c12
     z0 = a00 * a11 - c01 * c01
@@ -131,12 +142,15 @@ def _eig3(c00, c01, c02, c11, c12, c22):
     n1 = x1 * x1 + y1 * y1 + z1 * z1
     n2 = x2 * x2 + y2 * y2 + z2 * z2
     if n0 >= n1 and n0 >= n2:
-        nz = abs(z0) / math.sqrt(n0) if n0 > 0 else 1.0
-    elif n1 >= n2:
-        nz = abs(z1) / math.sqrt(n1)
-    else:
-        nz = abs(z2) / math.sqrt(n2) if n2 > 0 else 1.0
-    return e1, max(e2, 0.0), max(e3, 0.0), nz
+        if n0 <= 0:
+            return 0.0, 0.0, 1.0
+        n = math.sqrt(n0)
+        return x0 / n, y0 / n, z0 / n
+    if n1 >= n2:
+        n = math.sqrt(n1)
+        return x1 / n, y1 / n, z1 / n
+    n = math.sqrt(n2)
+    return x2 / n, y2 / n, z2 / n
 
 
 @nb.njit(parallel=True, cache=True)
@@ -238,12 +252,7 @@ def radius_moments(
     if grid is None or grid.cell < radius:
         grid = VoxelHash(points, radius)
     w_sorted = np.ascontiguousarray(np.asarray(weights, dtype=np.float64)[grid.order])
-    # Queries visited in cube order keep the neighbour runs in cache.
-    if query is points:
-        qorder = grid.order
-    else:
-        qijk = np.floor((query - grid.origin) / grid.cell).astype(np.int64)
-        qorder = np.argsort((qijk[:, 0] * grid.dims[1] + qijk[:, 1]) * grid.dims[2] + qijk[:, 2], kind="stable")
+    qorder = grid.order if query is points else grid.query_order(query)
     out_sorted = _moments_kernel(
         np.ascontiguousarray(query[qorder], dtype=np.float64), grid.sorted_xyz, w_sorted, grid.cell_start,
         grid.cell_end, grid.tkeys, grid.tvals, grid.bits, grid.origin, grid.cell, grid.dims, radius * radius,
