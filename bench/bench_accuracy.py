@@ -35,6 +35,12 @@ fork-only reference graph and its true labels, in these settings:
 - ``oracle-noforkfit``, ``full-noforkfit``: fork arms' axes from the principal line of their node centres,
   not from cylinders fitted to their points (``graph.fork_fit = False``; not run unless asked for): the gain
   of the fit.
+- ``oracle-notipgaps``, ``full-notipgaps``: branch ends left at the last major point where a hole in
+  the scan comes before the thin wood they taper into (``graph.tip_gap_reach = 0``; not run unless
+  asked for): the gain of :mod:`treeskel.stages.tip_gaps`.
+- ``oracle-notangent``, ``full-notangent``: leading branches followed back to the trunk along the
+  fitted axis of their first 25 cm, not along their direction at the base extrapolated from it and
+  the first 12.5 cm (``trunk.junction_tangent = False``; not run unless asked for).
 - ``full-noslack``: the context forest gated strictly, only on clouds the first forest is as sure of as
   of its least sure training tree (``branches.context_gate_slack = 1``; not run unless asked for): the
   gain of the gate's slack.
@@ -43,7 +49,8 @@ Usage::
 
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
         full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack,
-        oracle-norefold,full-norefold,oracle-nojunctionfit,full-nojunctionfit,oracle-noforkfit,full-noforkfit]
+        oracle-norefold,full-norefold,oracle-nojunctionfit,full-nojunctionfit,oracle-noforkfit,full-noforkfit,
+        oracle-notipgaps,full-notipgaps,oracle-notangent,full-notangent]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -139,6 +146,10 @@ def main(argv=None) -> int:
               "full-nojunctionfit": PipelineParams.model_validate({"trunk": {"junction_fit": False}}),
               "oracle-noforkfit": PipelineParams.model_validate({"graph": {"fork_fit": False}}),
               "full-noforkfit": PipelineParams.model_validate({"graph": {"fork_fit": False}}),
+              "oracle-notipgaps": PipelineParams.model_validate({"graph": {"tip_gap_reach": 0}}),
+              "full-notipgaps": PipelineParams.model_validate({"graph": {"tip_gap_reach": 0}}),
+              "oracle-notangent": PipelineParams.model_validate({"trunk": {"junction_tangent": False}}),
+              "full-notangent": PipelineParams.model_validate({"trunk": {"junction_tangent": False}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
     for seed, n, tilt, hole, colour in TREES[: args.trees]:

@@ -223,6 +223,13 @@ class TrunkParams(BaseModel):
         "25 cm back to the trunk for its junction (False: the line through its node centres, which sit off the axis "
         "where the trunk's shell cuts the branch base).",
     )
+    junction_tangent: bool = Field(
+        True,
+        description="With junction_fit, follow a leading branch back to the trunk along its direction at its base, "
+        "carried on from the turn between the fitted axes of its first 12.5 cm and its first 25 cm (False: along the "
+        "25 cm axis, which runs along the chord of a scaffold curving up and meets the trunk too low). Full pipeline, "
+        "64 synthetic trees, nodes / edges / length-weighted: 84.65 / 71.33 / 70.70 -> 84.94 / 72.08 / 70.98.",
+    )
     core_radius: float = Field(0.4, gt=0, lt=1, description="Core of a slice, as a fraction of the trunk radius.")
     core_fraction: float = Field(
         0.05, gt=0, le=1,
@@ -399,6 +406,13 @@ class GraphParams(BaseModel):
         "full pipeline: side branches off the true skeleton have a median confidence of 0.67, those on major wood 0.94, "
         "the typical one is 0.97-1.0; on real clouds the forest is less sure of everything (typical 0.51-0.95), hence "
         "the share. Not used with preprocessing that gives no probabilities (perfect labels).",
+    )
+    tip_gap_reach: float = Field(
+        0.25, ge=0, le=1,
+        description="A branch end with minor wood seen ahead of it within this distance (in a narrow cone along its "
+        "last 10 cm) stopped at a hole in the scan: the major wood tapers on into that thin wood somewhere in the "
+        "unseen stretch, so the tip moves halfway across it (treeskel.stages.tip_gaps; 0: keep the tip at the last "
+        "major point, the paper's behaviour), m.",
     )
     contact_tip_gap: float = Field(
         0.15, ge=0, le=1,
@@ -627,11 +641,12 @@ class PipelineParams(BaseModel):
 
 
 PAPER_BEHAVIOUR = {
-    "trunk": {"crown_ring_width": 0, "refine_nodes": False, "junction_fit": False, "label_margin": 0,
+    "trunk": {"crown_ring_width": 0, "refine_nodes": False, "junction_fit": False, "junction_tangent": False, "label_margin": 0,
               "top_label_margin": None},
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0,
               "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "refold_spurs": False, "fork_fit": False,
-              "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0},
+              "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0,
+              "tip_gap_reach": 0},
 }

@@ -36,6 +36,7 @@ from treeskel.stages.measure import empty_pruning, measure_and_prune
 from treeskel.stages.recentre import recentre_nodes
 from treeskel.stages.stem_labels import relabel_above_top, relabel_branch_bases, stem_top_fork
 from treeskel.stages.thin_tips import major_share, thin_tips
+from treeskel.stages.tip_gaps import tips_across_gaps
 from treeskel.stages.trunk import Cylinder, find_trunk
 from treeskel.stages.unsure_branches import node_confidence, typical_confidence, unsure_branches
 
@@ -319,7 +320,12 @@ def skeletonise(
         min_spur_straightness=params.graph.min_spur_straightness, refold_spurs=params.graph.refold_spurs,
         place_forks="arm_meeting" if params.nodes.method == "level_sets" else "parent_axis",
         point_xyz=xyz, node_of_point=node_of_sub, junction_fit=params.trunk.junction_fit, fork_fit=params.graph.fork_fit,
+        junction_tangent=params.trunk.junction_tangent,
     )
+    if params.graph.tip_gap_reach > 0:
+        moved = tips_across_gaps(nodes.xyz, nodes.parent, nodes.in_tree, nodes.is_trunk, xyz[sub_labels == L.MINOR],
+                                 reach=params.graph.tip_gap_reach)
+        nodes = dataclasses.replace(nodes, xyz=moved)
     if params.trunk.top_label_margin is not None and params.trunk.refine_nodes and len(nodes.trunk_chain) > 1:
         cyl = trunk.cylinder
         top = float((nodes.xyz[stem_top_fork(nodes.parent, nodes.in_tree, nodes.trunk_chain)] - cyl.point) @ cyl.axis)

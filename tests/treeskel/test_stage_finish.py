@@ -210,6 +210,57 @@ def test_a_junction_follows_the_fitted_bark_not_the_node_centres():
     assert abs(by_bark - 1.2) < 0.01
 
 
+def _curving_branch(rng, true_height: float = 1.2, start_deg: float = 50.0, bend_radius: float = 0.6, r: float = 0.03):
+    """Bark of a scaffold leaving a vertical trunk axis at ``true_height``, ``start_deg`` from the
+    vertical, and curving up on an arc of ``bend_radius``: nodes of 5 cm of arc from 5 to 45 cm out."""
+    a0 = np.radians(start_deg)
+    s = rng.uniform(0.05, 0.45, 6000)
+    ang = a0 - s / bend_radius  # the angle from the vertical shrinks along the arc
+    # out along -x: the arc's position is the integral of its direction (-sin, 0, cos) of the angle
+    x = bend_radius * (np.cos(a0) - np.cos(ang))
+    z = bend_radius * (np.sin(a0) - np.sin(ang))
+    axis_pt = np.c_[x, np.zeros_like(x), true_height + z]
+    axis_dir = np.c_[-np.sin(ang), np.zeros_like(ang), np.cos(ang)]
+    normal = np.c_[np.cos(ang), np.zeros_like(ang), np.sin(ang)]
+    t = rng.uniform(0, 2 * np.pi, len(s))
+    bark = axis_pt + r * (np.cos(t)[:, None] * normal + np.sin(t)[:, None] * np.array([0.0, 1.0, 0.0]))
+    bark += rng.normal(0, 0.0015, bark.shape)
+    assert np.allclose(np.einsum("ij,ij->i", axis_dir, normal), 0)
+    node = np.minimum(((s - 0.05) / 0.05).astype(int), 7)
+    centres = np.array([axis_pt[node == k].mean(axis=0) for k in range(8)])
+    return bark, node, centres
+
+
+def test_a_curving_scaffold_is_followed_back_along_its_direction_at_the_base():
+    from treeskel.geometry.radius import points_by_node
+    from treeskel.stages.finish import _base_tangent, _fitted_axis, _walk_path
+    from treeskel.stages.trunk import Cylinder, Trunk, junction_height
+
+    bark, node, centres = _curving_branch(np.random.default_rng(5))
+    trunk = Trunk(np.zeros(0, int), np.zeros((1, 3)), np.ones(1), 3.0, np.zeros(3), Cylinder(np.zeros(3), np.array([0, 0, 1.0]), 0.1))
+    grouped = points_by_node(bark, node, 8)
+    step = lambda v: v + 1 if v < 7 else None  # noqa: E731
+    path = _walk_path(0, step, 0.25, centres)
+    chord = _fitted_axis(path, grouped, centres[path[-1]] - centres[0])
+    assert chord is not None
+    by_chord = junction_height(trunk, *chord)
+    by_tangent = junction_height(trunk, *_base_tangent(0, step, centres, grouped, *chord))
+    assert by_chord < 1.2 - 0.04  # the chord of the first 25 cm meets the trunk too low
+    assert abs(by_tangent - 1.2) < 0.01  # 7.2 cm -> 0.4 cm here
+    # A straight branch keeps its axis: the half span and the full span agree.
+    bark, node, centres = _curving_branch(np.random.default_rng(6), bend_radius=1e6)
+    grouped = points_by_node(bark, node, 8)
+    chord = _fitted_axis(path, grouped, centres[path[-1]] - centres[0])
+    assert abs(junction_height(trunk, *_base_tangent(0, step, centres, grouped, *chord)) - 1.2) < 0.01
+
+
+def test_junction_tangent_is_a_validated_parameter_off_in_the_paper():
+    assert PipelineParams().trunk.junction_tangent is True
+    assert PipelineParams.paper().trunk.junction_tangent is False
+    with pytest.raises(ValidationError):
+        PipelineParams.model_validate({"trunk": {"junction_tangent": "sometimes"}})
+
+
 def test_no_cylinder_no_fitted_junction():
     from treeskel.geometry.radius import points_by_node
     from treeskel.stages.finish import _fitted_axis

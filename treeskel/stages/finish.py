@@ -6,7 +6,9 @@ the slice centre nearest to it instead of the height where its axis meets the tr
 ends at the centre of its last cluster. With ``refine_trunk`` the root is the stem foot, each
 leading branch gets a trunk node at its junction height (the closest approach of its first 25 cm
 and the trunk axis: the axis of a cylinder fitted to those 25 cm of bark when the points are
-given, else the line through its node centres), and trunk slices above the last junction (the
+given, else the line through its node centres; with ``junction_tangent`` the branch's direction at
+its base, carried on from the turn between the axes of its first 12.5 and 25 cm, since a scaffold
+curving up meets the trunk below where the chord of its first 25 cm points), and trunk slices above the last junction (the
 bases of the last scaffolds, still inside the tube) are folded into it. With ``tip_nodes`` every
 branch end gets a node at the far end of its last cluster.
 """
@@ -70,6 +72,26 @@ def _fitted_axis(nodes: list[int], grouped, direction: np.ndarray) -> tuple[np.n
     return fit.point, fit.direction
 
 
+def _base_tangent(b: int, step, centres, grouped, point, chord) -> tuple[np.ndarray, np.ndarray]:
+    """The branch's axis line at its base, from the fitted axes of its first half span and full span.
+
+    A scaffold curves (up, mostly) as it leaves the trunk, so the axis fitted to its first 25 cm
+    runs along their chord, which is the branch's direction halfway out, not at its base; followed
+    back it meets the trunk too low. The chord of the first half points the way the branch goes a
+    quarter of the span out; carrying the turn from the full chord to the half chord on as far
+    again gives the direction at the base (first order in the curvature). Where the half span fits
+    no cylinder, the full span's axis stays.
+    """
+    half = _walk_path(b, step, _DIRECTION_LENGTH / 2, centres)
+    near = _fitted_axis(half, grouped, chord) if len(half) >= 2 else None
+    if near is None:
+        return point, chord
+    chord = chord / np.linalg.norm(chord)
+    tangent = 2 * near[1] * np.sign(near[1] @ chord) - chord
+    norm = float(np.linalg.norm(tangent))
+    return (near[0], tangent / norm) if norm > 1e-6 else (point, chord)
+
+
 def finish_nodes(
     trunk: Trunk,
     clusters: BranchClusters,
@@ -91,6 +113,7 @@ def finish_nodes(
     node_of_point: np.ndarray | None = None,
     junction_fit: bool = True,
     fork_fit: bool = True,
+    junction_tangent: bool = True,
 ) -> NodeSet:
     """Add the foot, junction and tip nodes (see module docstring).
 
@@ -125,6 +148,9 @@ def finish_nodes(
         With the points, a leading branch's junction follows the axis of a cylinder fitted to the
         points of its first 25 cm back to the trunk's (the line through its node centres where no
         cylinder fits); else the line through the centres.
+    junction_tangent : bool
+        With ``junction_fit``, follow the branch back along its direction at the base, extrapolated from
+        the fitted axes of its first 12.5 and 25 cm, not along the 25 cm axis itself.
     fork_fit : bool
         With the points and ``place_forks="arm_meeting"``, each arm's axis is that of a cylinder
         fitted to the points of the arm's nodes (their principal line where no cylinder fits).
@@ -182,6 +208,8 @@ def finish_nodes(
             fitted = None if grouped is None or not junction_fit or len(path) < 2 else _fitted_axis(path, grouped, direction)
             if fitted is not None:
                 base, direction = fitted
+                if junction_tangent:
+                    base, direction = _base_tangent(int(b), heaviest, centres, grouped, base, direction)
             mu = junction_height(trunk, base, direction)
             lo, hi = t_slice[s] - 2 * height, t_slice[s] + 2 * height
             if s == n_trunk - 1:
