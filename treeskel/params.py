@@ -228,7 +228,8 @@ class TrunkParams(BaseModel):
         description="With junction_fit, follow a leading branch back to the trunk along its direction at its base, "
         "carried on from the turn between the fitted axes of its first 12.5 cm and its first 25 cm (False: along the "
         "25 cm axis, which runs along the chord of a scaffold curving up and meets the trunk too low). Full pipeline, "
-        "64 synthetic trees, nodes / edges / length-weighted: 84.65 / 71.33 / 70.70 -> 84.94 / 72.08 / 70.98.",
+        "64 synthetic trees, nodes / edges / length-weighted, with graph.tip_gap_reach on in both: 84.65 / 71.33 / 70.70 -> "
+        "84.92 / 72.12 / 71.04.",
     )
     core_radius: float = Field(0.4, gt=0, lt=1, description="Core of a slice, as a fraction of the trunk radius.")
     core_fraction: float = Field(

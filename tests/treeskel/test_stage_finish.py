@@ -244,9 +244,14 @@ def test_a_curving_scaffold_is_followed_back_along_its_direction_at_the_base():
     chord = _fitted_axis(path, grouped, centres[path[-1]] - centres[0])
     assert chord is not None
     by_chord = junction_height(trunk, *chord)
-    by_tangent = junction_height(trunk, *_base_tangent(0, step, centres, grouped, *chord))
+    tangent = _base_tangent(0, step, centres, grouped, *chord)
+    by_tangent = junction_height(trunk, *tangent)
     assert by_chord < 1.2 - 0.04  # the chord of the first 25 cm meets the trunk too low
-    assert abs(by_tangent - 1.2) < 0.01  # 7.2 cm -> 0.4 cm here
+    assert abs(by_tangent - 1.2) < 0.01  # 5.3 cm -> 0.3 cm here
+    # the direction is the branch's at its first node (7.5 cm of arc out), not the chord's
+    at_first_node = 50.0 - np.degrees(0.075 / 0.6)
+    assert abs(np.degrees(np.arccos(tangent[1][2])) - at_first_node) < 1.0
+    assert abs(np.degrees(np.arccos(chord[1][2])) - at_first_node) > 4.0
     # A straight branch keeps its axis: the half span and the full span agree.
     bark, node, centres = _curving_branch(np.random.default_rng(6), bend_radius=1e6)
     grouped = points_by_node(bark, node, 8)

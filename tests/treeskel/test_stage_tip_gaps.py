@@ -72,9 +72,28 @@ def test_only_branch_tips_in_the_tree_move():
     out_tree[4] = False  # the end is out of the tree: node 3 is the tip now
     out = tips_across_gaps(xyz, parent, out_tree, is_trunk, wood, reach=0.25)
     assert np.allclose(out[3], [0.15 + 0.075, 0, 0]) and np.array_equal(out[4], xyz[4])
-    # A trunk node with no children is no branch tip.
-    trunk_only = tips_across_gaps(xyz[:1], parent[:1], in_tree[:1], is_trunk[:1], wood, reach=0.25)
-    assert np.array_equal(trunk_only, xyz[:1])
+    # A trunk node with no children (the top of a trunk chain) is no branch tip.
+    stem = np.c_[np.zeros(3), np.zeros(3), [0.0, 0.1, 0.2]]
+    above = np.c_[np.zeros(5), np.zeros(5), np.linspace(0.3, 0.4, 5)]
+    trunk_only = tips_across_gaps(stem, np.array([-1, 0, 1]), np.ones(3, bool), np.ones(3, bool), above, reach=0.25)
+    assert np.array_equal(trunk_only, stem)
+
+
+def test_the_cone_widens_ahead():
+    xyz, parent, in_tree, is_trunk = _branch()  # tip at x = 0.2, heading along x
+    # 4.5 cm off the heading: outside the cone 10 cm ahead (half-width 4 cm), inside 20 cm ahead (5 cm)
+    near_aside = np.array([[0.30, 0.045, 0.0]])
+    far_aside = np.array([[0.40, 0.045, 0.0]])
+    assert np.array_equal(tips_across_gaps(xyz, parent, in_tree, is_trunk, near_aside, reach=0.25), xyz)
+    assert np.allclose(tips_across_gaps(xyz, parent, in_tree, is_trunk, far_aside, reach=0.25)[4], [0.3, 0, 0])
+
+
+def test_a_short_branch_heads_away_from_its_trunk_node_not_along_the_trunk():
+    # trunk 0-1 up z; a 5 cm branch 2 along x from trunk node 1: its heading is +x, not bent by the trunk
+    xyz = np.array([[0, 0, 0], [0, 0, 0.5], [0.05, 0, 0.5]], float)
+    parent, in_tree, is_trunk = np.array([-1, 0, 1]), np.ones(3, bool), np.array([True, True, False])
+    wood = np.array([[0.15, 0, 0.5]])
+    assert np.allclose(tips_across_gaps(xyz, parent, in_tree, is_trunk, wood, reach=0.25)[2], [0.1, 0, 0.5])
 
 
 def test_reach_is_a_validated_parameter_off_in_the_paper():

@@ -8,8 +8,8 @@ leading branch gets a trunk node at its junction height (the closest approach of
 and the trunk axis: the axis of a cylinder fitted to those 25 cm of bark when the points are
 given, else the line through its node centres; with ``junction_tangent`` the branch's direction at
 its base, carried on from the turn between the axes of its first 12.5 and 25 cm, since a scaffold
-curving up meets the trunk below where the chord of its first 25 cm points), and trunk slices above the last junction (the
-bases of the last scaffolds, still inside the tube) are folded into it. With ``tip_nodes`` every
+curving up meets the trunk below where the chord of its first 25 cm points), and trunk slices
+above the last junction (the bases of the last scaffolds, still inside the tube) are folded into it. With ``tip_nodes`` every
 branch end gets a node at the far end of its last cluster.
 """
 
@@ -76,20 +76,30 @@ def _base_tangent(b: int, step, centres, grouped, point, chord) -> tuple[np.ndar
     """The branch's axis line at its base, from the fitted axes of its first half span and full span.
 
     A scaffold curves (up, mostly) as it leaves the trunk, so the axis fitted to its first 25 cm
-    runs along their chord, which is the branch's direction halfway out, not at its base; followed
-    back it meets the trunk too low. The chord of the first half points the way the branch goes a
-    quarter of the span out; carrying the turn from the full chord to the half chord on as far
-    again gives the direction at the base (first order in the curvature). Where the half span fits
-    no cylinder, the full span's axis stays.
+    runs along its chord, which is the branch's direction halfway out, not at its base; followed
+    back it meets the trunk too low. The axis of the first half points the way the branch goes a
+    quarter of the span out; carrying the turn from the full span's axis to the half span's on to
+    the base node gives the direction there (first order in the curvature). Where the half span
+    fits no cylinder, or the turn comes out over ``_MAX_AXIS_TURN_DEG``, the full span's axis stays.
     """
+    full = _walk_path(b, step, _DIRECTION_LENGTH, centres)
     half = _walk_path(b, step, _DIRECTION_LENGTH / 2, centres)
-    near = _fitted_axis(half, grouped, chord) if len(half) >= 2 else None
+    near = _fitted_axis(half, grouped, chord) if 2 <= len(half) < len(full) else None
     if near is None:
         return point, chord
+    # Each axis is the direction halfway along its own span: carry the turn on to the span's start.
+    span_full, span_half = _path_length(full, centres), _path_length(half, centres)
     chord = chord / np.linalg.norm(chord)
-    tangent = 2 * near[1] * np.sign(near[1] @ chord) - chord
+    half_dir = near[1] * np.sign(near[1] @ chord)
+    tangent = half_dir + (half_dir - chord) * span_half / (span_full - span_half)
     norm = float(np.linalg.norm(tangent))
-    return (near[0], tangent / norm) if norm > 1e-6 else (point, chord)
+    if norm < 1e-6 or tangent @ chord / norm < np.cos(np.radians(_MAX_AXIS_TURN_DEG)):
+        return point, chord  # a turn that large is the fit's noise, not the branch's curve
+    return near[0], tangent / norm
+
+
+def _path_length(path: list[int], xyz: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(xyz[path], axis=0), axis=1).sum())
 
 
 def finish_nodes(

@@ -1,4 +1,4 @@
-"""Stage 10b: a branch end that stops at a hole in the scan is moved halfway across the hole.
+"""Stage 10c: a branch end that stops at a hole in the scan is moved halfway across the hole.
 
 A major branch does not stop: it tapers on as thinner wood, and its major end is where it gets
 thinner than the branch forest's threshold. Where a hole in the scan swallows the last centimetres
@@ -8,9 +8,10 @@ unseen stretch between the two; halfway is the estimate that is never further of
 hole. Where no thin wood is seen ahead (the branch ends there, or the hole goes on), the tip stays.
 
 Ahead means within ``reach`` of the tip, in front of it along the branch's last ``_HEADING_LENGTH``
-of axis, and inside a cone of half-width ``_CONE_WIDTH + _CONE_SLOPE * distance`` around that
-heading: the thin wood a branch tapers into carries straight on from it; a neighbouring shoot off
-to the side is not it.
+of axis (not counting the trunk), and inside a cone of half-width ``_CONE_WIDTH + _CONE_SLOPE *
+distance`` around that heading: the thin wood a branch tapers into carries straight on from it; a
+neighbouring shoot off to the side is not it. Wood the skeleton cut back from a branch end (minor
+points too) lies right at the new end, so such an end moves by half a point spacing at most.
 
 Examples
 --------
@@ -36,11 +37,12 @@ _CONE_WIDTH = 0.03  # m: half-width of the look-ahead cone at the tip
 _CONE_SLOPE = 0.1  # its widening per metre ahead
 
 
-def _heading(v: int, xyz: np.ndarray, parent: np.ndarray) -> np.ndarray | None:
-    """Unit direction into tip ``v`` from the point ``_HEADING_LENGTH`` back along its path."""
+def _heading(v: int, xyz: np.ndarray, parent: np.ndarray, is_trunk: np.ndarray) -> np.ndarray | None:
+    """Unit direction into tip ``v`` from the point ``_HEADING_LENGTH`` back along its path, or from
+    the branch's trunk node when the branch is shorter."""
     walked, u = 0.0, v
     back = xyz[v]
-    while parent[u] >= 0 and walked < _HEADING_LENGTH:
+    while parent[u] >= 0 and walked < _HEADING_LENGTH and not is_trunk[u]:
         p = int(parent[u])
         step = float(np.linalg.norm(xyz[p] - xyz[u]))
         if walked + step >= _HEADING_LENGTH and step > 0:
@@ -97,7 +99,7 @@ def tips_across_gaps(
     for v, idx in zip(tips, near, strict=True):
         if not idx:
             continue
-        heading = _heading(int(v), out, parent)
+        heading = _heading(int(v), out, parent, is_trunk)
         if heading is None:
             continue
         d = ahead_xyz[idx] - out[v]
