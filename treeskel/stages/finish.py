@@ -9,8 +9,8 @@ and the trunk axis: the axis of a cylinder fitted to those 25 cm of bark when th
 given, else the line through its node centres; with ``junction_tangent`` the branch's direction at
 its base, carried on from the turn between the axes of its first 12.5 and 25 cm, since a scaffold
 curving up meets the trunk below where the chord of its first 25 cm points), and trunk slices
-above the last junction (the bases of the last scaffolds, still inside the tube) are folded into it. With ``tip_nodes`` every
-branch end gets a node at the far end of its last cluster.
+above the last junction (the bases of the last scaffolds, still inside the tube) are folded into
+it. With ``tip_nodes`` every branch end gets a node at the far end of its last cluster.
 """
 
 from __future__ import annotations
@@ -72,8 +72,11 @@ def _fitted_axis(nodes: list[int], grouped, direction: np.ndarray) -> tuple[np.n
     return fit.point, fit.direction
 
 
-def _base_tangent(b: int, step, centres, grouped, point, chord) -> tuple[np.ndarray, np.ndarray]:
+def _base_tangent(full: list[int], step, centres, grouped, point, chord) -> tuple[np.ndarray, np.ndarray]:
     """The branch's axis line at its base, from the fitted axes of its first half span and full span.
+
+    ``full`` is the path of nodes over the full span from the base node (the one ``point`` and
+    ``chord`` were fitted to), ``step`` the walk that made it.
 
     A scaffold curves (up, mostly) as it leaves the trunk, so the axis fitted to its first 25 cm
     runs along its chord, which is the branch's direction halfway out, not at its base; followed
@@ -82,8 +85,7 @@ def _base_tangent(b: int, step, centres, grouped, point, chord) -> tuple[np.ndar
     the base node gives the direction there (first order in the curvature). Where the half span
     fits no cylinder, or the turn comes out over ``_MAX_AXIS_TURN_DEG``, the full span's axis stays.
     """
-    full = _walk_path(b, step, _DIRECTION_LENGTH, centres)
-    half = _walk_path(b, step, _DIRECTION_LENGTH / 2, centres)
+    half = _walk_path(full[0], step, _DIRECTION_LENGTH / 2, centres)
     near = _fitted_axis(half, grouped, chord) if 2 <= len(half) < len(full) else None
     if near is None:
         return point, chord
@@ -219,7 +221,7 @@ def finish_nodes(
             if fitted is not None:
                 base, direction = fitted
                 if junction_tangent:
-                    base, direction = _base_tangent(int(b), heaviest, centres, grouped, base, direction)
+                    base, direction = _base_tangent(path, heaviest, centres, grouped, base, direction)
             mu = junction_height(trunk, base, direction)
             lo, hi = t_slice[s] - 2 * height, t_slice[s] + 2 * height
             if s == n_trunk - 1:
