@@ -41,6 +41,9 @@ fork-only reference graph and its true labels, in these settings:
 - ``oracle-notangent``, ``full-notangent``: leading branches followed back to the trunk along the
   fitted axis of their first 25 cm, not along their direction at the base extrapolated from it and
   the first 12.5 cm (``trunk.junction_tangent = False``; not run unless asked for).
+- ``full-nobark``: leading-branch points standing off the bark of their node kept on clouds without
+  colour (``graph.bark_tolerance = 0``; not run unless asked for): the gain of
+  :mod:`treeskel.stages.bark_shell` (with perfect pre-processing it does not run: the truth has no fringe).
 - ``full-noslack``: the context forest gated strictly, only on clouds the first forest is as sure of as
   of its least sure training tree (``branches.context_gate_slack = 1``; not run unless asked for): the
   gain of the gate's slack.
@@ -50,7 +53,7 @@ Usage::
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
         full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack,
         oracle-norefold,full-norefold,oracle-nojunctionfit,full-nojunctionfit,oracle-noforkfit,full-noforkfit,
-        oracle-notipgaps,full-notipgaps,oracle-notangent,full-notangent]
+        oracle-notipgaps,full-notipgaps,oracle-notangent,full-notangent,full-nobark]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -150,6 +153,7 @@ def main(argv=None) -> int:
               "full-notipgaps": PipelineParams.model_validate({"graph": {"tip_gap_reach": 0}}),
               "oracle-notangent": PipelineParams.model_validate({"trunk": {"junction_tangent": False}}),
               "full-notangent": PipelineParams.model_validate({"trunk": {"junction_tangent": False}}),
+              "full-nobark": PipelineParams.model_validate({"graph": {"bark_tolerance": 0}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
     for seed, n, tilt, hole, colour in TREES[: args.trees]:

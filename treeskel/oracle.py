@@ -22,6 +22,7 @@ class OraclePreprocessed:
     """The fields of ``treeskel.preprocess.Preprocessed`` that the skeleton stages read.
 
     No ``major_probability``: perfect labels carry no doubt, so the side-branch confidence stage is off.
+    ``colour_filtered``: the truth has removed every noise point, fringe included.
     """
 
     transform: np.ndarray
@@ -32,6 +33,7 @@ class OraclePreprocessed:
     cylinder: Cylinder | None
     warnings: list[str] = field(default_factory=list)
     timings: list = field(default_factory=list)
+    colour_filtered: bool = True
 
 
 def _subsample(xyz: np.ndarray, params: PipelineParams) -> tuple[np.ndarray, np.ndarray]:

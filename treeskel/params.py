@@ -408,6 +408,19 @@ class GraphParams(BaseModel):
         "the typical one is 0.97-1.0; on real clouds the forest is less sure of everything (typical 0.51-0.95), hence "
         "the share. Not used with preprocessing that gives no probabilities (perfect labels).",
     )
+    bark_tolerance: float = Field(
+        0.008, ge=0, le=0.1,
+        description="Points of a plain stretch of branch further than this (or 3 robust standard deviations of the "
+        "bark about the fit, where larger) outside the circle fitted to their node's points across the branch stand off its bark: a "
+        "photogrammetric fringe, or the base of a shoot. They lose the branch's label and become minor wood where minor "
+        "wood touches them, else noise (treeskel.stages.bark_shell). Run on clouds the colour-noise forest did not "
+        "filter (no usable colour) unless bark_with_colour; 0 keeps them (the paper's behaviour); m. 64 synthetic trees, "
+        "full pipeline, point OA: +0.47 on every one of the 32 without colour; +0.11 on those with colour (7 of 32 "
+        "lower); -0.12 with perfect labels.",
+    )
+    bark_with_colour: bool = Field(
+        False, description="Look for points off the bark also on clouds whose colour the colour-noise forest read.",
+    )
     tip_gap_reach: float = Field(
         0.25, ge=0, le=1,
         description="A branch end with minor wood seen ahead of it within this distance (in a narrow cone along its "
@@ -649,5 +662,5 @@ PAPER_BEHAVIOUR = {
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "refold_spurs": False, "fork_fit": False,
               "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0,
-              "tip_gap_reach": 0},
+              "tip_gap_reach": 0, "bark_tolerance": 0},
 }

@@ -26,11 +26,12 @@ from treeskel.errors import PipelineError
 from treeskel.params import PipelineParams
 from treeskel.result import Result
 from treeskel.schema import ModelInfo, RunReport, StageTiming, TreeGraph
+from treeskel.stages.bark_shell import off_bark, relabel_off_bark
 from treeskel.stages.branch_nodes import cluster_branches, point_spacing
 from treeskel.stages.contacts import rejoin_contacts
 from treeskel.stages.finish import NodeSet, finish_nodes
 from treeskel.stages.graph import build_tree
-from treeskel.stages.halo import label_from_skeleton, sparse_halo
+from treeskel.stages.halo import label_from_skeleton, nearest_node, sparse_halo
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
 from treeskel.stages.recentre import recentre_nodes
@@ -326,6 +327,11 @@ def skeletonise(
         moved = tips_across_gaps(nodes.xyz, nodes.parent, nodes.in_tree, nodes.is_trunk, xyz[sub_labels == L.MINOR],
                                  reach=params.graph.tip_gap_reach)
         nodes = dataclasses.replace(nodes, xyz=moved)
+    if params.graph.bark_tolerance > 0 and (params.graph.bark_with_colour or not getattr(pre, "colour_filtered", False)):
+        off = off_bark(xyz, node_of_sub, nodes.xyz, nodes.parent, nodes.is_trunk, nodes.in_tree,
+                       tolerance=params.graph.bark_tolerance,
+                       tested_node=nearest_node(xyz, halo, node_of_sub, graph_params.max_gap))
+        sub_labels = relabel_off_bark(xyz, sub_labels, off)
     if params.trunk.top_label_margin is not None and params.trunk.refine_nodes and len(nodes.trunk_chain) > 1:
         cyl = trunk.cylinder
         top = float((nodes.xyz[stem_top_fork(nodes.parent, nodes.in_tree, nodes.trunk_chain)] - cyl.point) @ cyl.axis)

@@ -62,6 +62,9 @@ class Preprocessed:
     timings : list of (stage, seconds)
     counts : dict of str to int
         Points removed or kept by each stage (subsample points).
+    colour_filtered : bool
+        Whether the colour-noise forest ran (the cloud had usable colour): it removes most of the
+        photogrammetric fringe, so the skeleton stages need not look for it on the bark.
     """
 
     transform: np.ndarray
@@ -74,6 +77,7 @@ class Preprocessed:
     major_probability: np.ndarray | None = None
     timings: list[tuple[str, float]] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
+    colour_filtered: bool = False
 
 
 def model_feature_names(params: PipelineParams) -> dict[str, tuple[str, ...]]:
@@ -265,4 +269,5 @@ def run(
         timings=timings,
         counts=counts,
         major_probability=major_probability,
+        colour_filtered="colour_noise" in counts,
     )

@@ -69,6 +69,7 @@ class Pre:
     cylinder: tuple | None
     warnings: list = field(default_factory=list)
     timings: list = field(default_factory=list)
+    colour_filtered: bool = False
 
 
 def perfect_pre(levelled: np.ndarray, transform=None, cylinder=((0, 0, 0.5), (0, 0, 1), 0.1)) -> Pre:

@@ -100,3 +100,24 @@ def label_from_skeleton(
     out[where[near]] = labels[base[j[near]]]
     out[where[~near]] = far
     return out
+
+
+def nearest_node(xyz: np.ndarray, halo: np.ndarray, node_of_point: np.ndarray, max_distance: float) -> np.ndarray:
+    """For every ``halo`` point, the node of its nearest node-building point within ``max_distance``; -1 elsewhere.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> xyz = np.array([[0.0, 0, 0], [0.01, 0, 0], [1.0, 0, 0]])
+    >>> nearest_node(xyz, np.array([False, True, True]), np.array([7, -1, -1]), 0.03).tolist()
+    [-1, 7, -1]
+    """
+    out = np.full(len(xyz), -1, np.int64)
+    where = np.flatnonzero(halo)
+    base = np.flatnonzero(node_of_point >= 0)
+    if len(where) == 0 or len(base) == 0:
+        return out
+    dist, j = cKDTree(xyz[base]).query(xyz[where], distance_upper_bound=max_distance, workers=-1)
+    near = np.isfinite(dist)
+    out[where[near]] = node_of_point[base[j[near]]]
+    return out
