@@ -414,9 +414,10 @@ class GraphParams(BaseModel):
         "bark about the fit, where larger) outside the circle fitted to their node's points across the branch stand off its bark: a "
         "photogrammetric fringe, or the base of a shoot. They lose the branch's label and become minor wood where minor "
         "wood touches them, else noise (treeskel.stages.bark_shell). Run on clouds the colour-noise forest did not "
-        "filter (no usable colour) unless bark_with_colour; 0 keeps them (the paper's behaviour); m. 64 synthetic trees, "
-        "full pipeline, point OA: +0.47 on every one of the 32 without colour; +0.11 on those with colour (7 of 32 "
-        "lower); -0.12 with perfect labels.",
+        "filter (no usable colour) unless bark_with_colour; 0 keeps them (the paper's behaviour); m. The points still "
+        "count in the node radii and the pruning. 64 synthetic trees, full pipeline, point OA: +0.48 on average, every "
+        "one of the 32 without colour up; on with colour too, +0.11 on those (7 of 32 lower) and -0.12 with perfect "
+        "labels.",
     )
     bark_with_colour: bool = Field(
         False, description="Look for points off the bark also on clouds whose colour the colour-noise forest read.",

@@ -69,7 +69,7 @@ class Pre:
     cylinder: tuple | None
     warnings: list = field(default_factory=list)
     timings: list = field(default_factory=list)
-    colour_filtered: bool = False
+    colour_filtered: bool = False  # as for a cloud without colour: the off-bark stage runs on these
 
 
 def perfect_pre(levelled: np.ndarray, transform=None, cylinder=((0, 0, 0.5), (0, 0, 1), 0.1)) -> Pre:

@@ -12,19 +12,19 @@ from treeskel.stages import bark_shell, halo
 from treeskel.stages.bark_shell import off_bark, relabel_off_bark
 from treeskel.stages.halo import nearest_node
 
-RNG = np.random.default_rng(7)
 
-
-def _tube(x0, x1, r, n, noise=0.0015, y=0.0):
-    """Bark points of a branch along x, radius r, with Gaussian noise."""
-    x, a = RNG.uniform(x0, x1, n), RNG.uniform(0, 2 * np.pi, n)
+def _tube(x0, x1, r, n, noise=0.0015, y=0.0, seed=7):
+    """Bark points of a branch along x, radius r, with Gaussian noise (each call its own fixed seed)."""
+    rng = np.random.default_rng(seed)
+    x, a = rng.uniform(x0, x1, n), rng.uniform(0, 2 * np.pi, n)
     pts = np.c_[x, y + r * np.cos(a), r * np.sin(a)]
-    return pts + RNG.normal(0, noise, pts.shape)
+    return pts + rng.normal(0, noise, pts.shape)
 
 
-def _fringe(x0, x1, r, n, lo=0.012, hi=0.03):
+def _fringe(x0, x1, r, n, lo=0.012, hi=0.03, seed=8):
     """Points lo..hi off the top of the same branch."""
-    return np.c_[RNG.uniform(x0, x1, n), RNG.uniform(-0.3, 0.3, n) * r, r + RNG.uniform(lo, hi, n)]
+    rng = np.random.default_rng(seed)
+    return np.c_[rng.uniform(x0, x1, n), rng.uniform(-0.3, 0.3, n) * r, r + rng.uniform(lo, hi, n)]
 
 
 def _chain(k=4, step=0.1):
@@ -64,7 +64,8 @@ def test_a_fork_node_and_a_tip_are_not_read():
     parent = np.r_[parent, 2]
     is_trunk, in_tree = np.r_[is_trunk, False], np.r_[in_tree, True]
     pts = np.vstack([_tube(0.15, 0.25, 0.015, 500), _fringe(0.15, 0.25, 0.015, 25)])
-    for node in (2, 3):  # the fork, and the tip (no child to give its axis)
+    # the fork, and a leaf (in the pipeline the tip node finish adds there, holding no points)
+    for node in (2, 3):
         assert not off_bark(pts, np.full(len(pts), node), xyz, parent, is_trunk, in_tree, tolerance=0.008).any()
 
 
@@ -78,17 +79,22 @@ def test_trunk_nodes_and_sparse_nodes_are_not_read():
     assert not off_bark(few, np.full(len(few), 2), xyz, parent, np.eye(5, dtype=bool)[0], in_tree, tolerance=0.008).any()
 
 
-def test_a_node_holding_two_branches_loses_nothing():
-    # the circle takes one of two touching branches: the other one's bark is more than the share allowed
+def test_a_node_that_would_lose_more_than_the_share_loses_nothing(monkeypatch):
+    # the bark of a second branch in the node, a quarter of its points: more than the share allowed
     xyz, parent, is_trunk, in_tree = _chain()
-    pts = np.vstack([_tube(0.15, 0.25, 0.015, 400), _tube(0.15, 0.25, 0.015, 400, y=0.06)])
-    assert not off_bark(pts, np.full(len(pts), 2), xyz, parent, is_trunk, in_tree, tolerance=0.008).any()
+    second = _tube(0.15, 0.25, 0.008, 150, noise=0.0005, y=0.035, seed=9)
+    pts = np.vstack([_tube(0.15, 0.25, 0.015, 450, noise=0.0005), second])
+    node = np.full(len(pts), 2)
+    assert not off_bark(pts, node, xyz, parent, is_trunk, in_tree, tolerance=0.008).any()
+    monkeypatch.setattr(bark_shell, "_MAX_SHARE", 1.0)  # it is the share that keeps it
+    assert off_bark(pts, node, xyz, parent, is_trunk, in_tree, tolerance=0.008)[450:].mean() > 0.5
 
 
 def test_halo_points_are_tested_against_their_nodes_fit_but_do_not_build_it():
     xyz, parent, is_trunk, in_tree = _chain()
-    bark, fringe = _tube(0.15, 0.25, 0.015, 500), _fringe(0.15, 0.25, 0.015, 200)  # a dense fringe
-    near = np.array([[0.2, 0.0, 0.02]])  # a halo point on the bark
+    # a dense fringe, all of it within the 3 cm reach of some bark point
+    bark, fringe = _tube(0.15, 0.25, 0.015, 500), _fringe(0.15, 0.25, 0.015, 200, hi=0.022)
+    near = np.array([[0.2, 0.0, 0.0155]])  # a halo point on the bark
     pts = np.vstack([bark, fringe, near])
     node = np.r_[np.full(500, 2), np.full(201, -1)]
     is_halo = node < 0

@@ -4,14 +4,18 @@ Photogrammetry of thin wood seen against the sky leaves a fringe a few millimetr
 centimetres off the bark. With colour, the colour-noise forest removes most of it; without, the
 branch forest calls it by its neighbourhood, which is the branch, so the fringe takes the branch's
 label. The bark itself says where the branch ends: a circle fitted to a node's points in the plane
-across the branch is its cross-section, and a point further than ``tolerance`` outside it is off the
-bark. Such points are not the branch: where they touch minor wood (within ``_SHOOT_REACH`` of a
+across the branch is its cross-section, and a point further than ``tolerance`` outside it (or
+``_SCATTER_FACTOR`` robust standard deviations of the bark about the circle, where that is more: a
+noisier scan) is off the bark. Such points are not the branch: where they touch minor wood (within ``_SHOOT_REACH`` of a
 minor-branch point) they are the base of a shoot and become minor wood, otherwise noise.
 
 Only nodes on a plain stretch of branch are read (one child, a branch or trunk parent): at a fork
 the other arm's bark lies outside the first arm's circle. A fit is trusted only when it covers at
 least ``_MIN_COVERAGE_DEG`` of the circumference with at least ``_MIN_POINTS`` inliers, and a node
-never loses more than ``_MAX_SHARE`` of its points (more means the fit took the wrong circle).
+whose own points would lose more than ``_MAX_SHARE`` loses none: more means the fit took the wrong
+circle, or the node holds a second branch's bark (the base of a spur folded into it, or a slice
+across both arms just past a fork). A second branch with fewer points than that share is still
+taken for fringe; on the synthetic trees shares of 0.1, 0.15 and 0.3 scored the same.
 
 Examples
 --------
@@ -41,7 +45,7 @@ from treeskel.geometry.circle import fit_circle, plane_basis
 
 _MIN_POINTS = 20
 _MIN_COVERAGE_DEG = 180.0
-_MAX_SHARE = 0.3
+_MAX_SHARE = 0.15
 _SCATTER_FACTOR = 3.0  # off the bark: further out than this many times the bark's own scatter
 _SHOOT_REACH = 0.01  # m: an off-bark point this close to minor wood is a shoot's base
 
@@ -99,7 +103,8 @@ def off_bark(
         norm = float(np.linalg.norm(axis))
         if norm < 1e-6:
             continue
-        uv = (xyz[mine] - node_xyz[v]) @ plane_basis(axis / norm).T
+        basis = plane_basis(axis / norm)
+        uv = (xyz[mine] - node_xyz[v]) @ basis.T
         fit = fit_circle(uv, seed=int(v))
         if fit is None or fit.coverage_deg < _MIN_COVERAGE_DEG or fit.n_inliers < _MIN_POINTS:
             continue
@@ -112,7 +117,7 @@ def off_bark(
         off[mine[out]] = True
         extra = t_order[t_bounds[v] : t_bounds[v + 1]]
         if len(extra):
-            e_uv = (xyz[extra] - node_xyz[v]) @ plane_basis(axis / norm).T
+            e_uv = (xyz[extra] - node_xyz[v]) @ basis.T
             off[extra[np.linalg.norm(e_uv - fit.centre, axis=1) - fit.radius > limit]] = True
     return off
 
