@@ -42,6 +42,7 @@ from scipy.spatial import cKDTree
 
 from treeskel import labels as L
 from treeskel.geometry.circle import fit_circle, plane_basis
+from treeskel.geometry.radius import points_by_node
 
 _MIN_POINTS = 20
 _MIN_COVERAGE_DEG = 180.0
@@ -91,10 +92,11 @@ def off_bark(
     child = np.full(n, -1, np.int64)
     child[parent[member]] = np.flatnonzero(member)
     plain = member & ~is_trunk & (n_children == 1)
-    order, bounds = _grouped(node_of_point, n)
+    # point indices grouped by node: node v's are order[bounds[v]:bounds[v + 1]]
+    order, bounds = points_by_node(np.arange(len(xyz)), node_of_point, n)
     if tested_node is None:
         tested_node = np.full(len(xyz), -1, np.int64)
-    t_order, t_bounds = _grouped(tested_node, n)
+    t_order, t_bounds = points_by_node(np.arange(len(xyz)), tested_node, n)
     for v in np.flatnonzero(plain):
         mine = order[bounds[v] : bounds[v + 1]]
         if len(mine) < _MIN_POINTS:
@@ -120,13 +122,6 @@ def off_bark(
             e_uv = (xyz[extra] - node_xyz[v]) @ basis.T
             off[extra[np.linalg.norm(e_uv - fit.centre, axis=1) - fit.radius > limit]] = True
     return off
-
-
-def _grouped(node_of_point: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Point indices sorted by node and each node's slice bounds in them (nodes outside 0..n-1 left out)."""
-    idx = np.flatnonzero((node_of_point >= 0) & (node_of_point < n))
-    order = idx[np.argsort(node_of_point[idx], kind="stable")]
-    return order, np.searchsorted(node_of_point[order], np.arange(n + 1))
 
 
 def relabel_off_bark(xyz: np.ndarray, labels: np.ndarray, off: np.ndarray) -> np.ndarray:

@@ -112,12 +112,6 @@ def nearest_node(xyz: np.ndarray, halo: np.ndarray, node_of_point: np.ndarray, m
     >>> nearest_node(xyz, np.array([False, True, True]), np.array([7, -1, -1]), 0.03).tolist()
     [-1, 7, -1]
     """
-    out = np.full(len(xyz), -1, np.int64)
-    where = np.flatnonzero(halo)
-    base = np.flatnonzero(node_of_point >= 0)
-    if len(where) == 0 or len(base) == 0:
-        return out
-    dist, j = cKDTree(xyz[base]).query(xyz[where], distance_upper_bound=max_distance, workers=-1)
-    near = np.isfinite(dist)
-    out[where[near]] = node_of_point[base[j[near]]]
-    return out
+    # the halo's labels by the same rule, with each point's node as its label and -1 beyond the reach
+    node = label_from_skeleton(xyz, halo, node_of_point, node_of_point >= 0, max_distance, -1)
+    return np.where(halo, node, -1)
