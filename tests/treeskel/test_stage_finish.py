@@ -244,7 +244,7 @@ def test_a_curving_scaffold_is_followed_back_along_its_direction_at_the_base():
     chord = _fitted_axis(path, grouped, centres[path[-1]] - centres[0])
     assert chord is not None
     by_chord = junction_height(trunk, *chord)
-    tangent = _base_tangent(path, step, centres, grouped, *chord)
+    tangent = _base_tangent(path, centres, grouped, *chord)
     by_tangent = junction_height(trunk, *tangent)
     assert by_chord < 1.2 - 0.04  # the chord of the first 25 cm meets the trunk too low
     assert abs(by_tangent - 1.2) < 0.01  # 5.3 cm -> 0.3 cm here
@@ -256,7 +256,7 @@ def test_a_curving_scaffold_is_followed_back_along_its_direction_at_the_base():
     bark, node, centres = _curving_branch(np.random.default_rng(6), bend_radius=1e6)
     grouped = points_by_node(bark, node, 8)
     chord = _fitted_axis(path, grouped, centres[path[-1]] - centres[0])
-    assert abs(junction_height(trunk, *_base_tangent(path, step, centres, grouped, *chord)) - 1.2) < 0.01
+    assert abs(junction_height(trunk, *_base_tangent(path, centres, grouped, *chord)) - 1.2) < 0.01
 
 
 def test_junction_tangent_is_a_validated_parameter_off_in_the_paper():

@@ -72,11 +72,11 @@ def _fitted_axis(nodes: list[int], grouped, direction: np.ndarray) -> tuple[np.n
     return fit.point, fit.direction
 
 
-def _base_tangent(full: list[int], step, centres, grouped, point, chord) -> tuple[np.ndarray, np.ndarray]:
+def _base_tangent(full: list[int], centres, grouped, point, chord) -> tuple[np.ndarray, np.ndarray]:
     """The branch's axis line at its base, from the fitted axes of its first half span and full span.
 
     ``full`` is the path of nodes over the full span from the base node (the one ``point`` and
-    ``chord`` were fitted to), ``step`` the walk that made it.
+    ``chord`` were fitted to); the half span is its first part, as far as a walk of half the length goes.
 
     A scaffold curves (up, mostly) as it leaves the trunk, so the axis fitted to its first 25 cm
     runs along its chord, which is the branch's direction halfway out, not at its base; followed
@@ -85,12 +85,14 @@ def _base_tangent(full: list[int], step, centres, grouped, point, chord) -> tupl
     the base node gives the direction there (first order in the curvature). Where the half span
     fits no cylinder, or the turn comes out over ``_MAX_AXIS_TURN_DEG``, the full span's axis stays.
     """
-    half = _walk_path(full[0], step, _DIRECTION_LENGTH / 2, centres)
+    walked = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres[full], axis=0), axis=1))])
+    k = int(np.searchsorted(walked, _DIRECTION_LENGTH / 2))  # the first node at or past half the span
+    half = full[: k + 1]
     near = _fitted_axis(half, grouped, chord) if 2 <= len(half) < len(full) else None
     if near is None:
         return point, chord
     # Each axis is the direction halfway along its own span: carry the turn on to the span's start.
-    span_full, span_half = _path_length(full, centres), _path_length(half, centres)
+    span_full, span_half = float(walked[-1]), float(walked[k])
     chord = chord / np.linalg.norm(chord)
     half_dir = near[1] * np.sign(near[1] @ chord)
     tangent = half_dir + (half_dir - chord) * span_half / (span_full - span_half)
@@ -98,10 +100,6 @@ def _base_tangent(full: list[int], step, centres, grouped, point, chord) -> tupl
     if norm < 1e-6 or tangent @ chord / norm < np.cos(np.radians(_MAX_AXIS_TURN_DEG)):
         return point, chord  # a turn that large is the fit's noise, not the branch's curve
     return near[0], tangent / norm
-
-
-def _path_length(path: list[int], xyz: np.ndarray) -> float:
-    return float(np.linalg.norm(np.diff(xyz[path], axis=0), axis=1).sum())
 
 
 def finish_nodes(
@@ -221,7 +219,7 @@ def finish_nodes(
             if fitted is not None:
                 base, direction = fitted
                 if junction_tangent:
-                    base, direction = _base_tangent(path, heaviest, centres, grouped, base, direction)
+                    base, direction = _base_tangent(path, centres, grouped, base, direction)
             mu = junction_height(trunk, base, direction)
             lo, hi = t_slice[s] - 2 * height, t_slice[s] + 2 * height
             if s == n_trunk - 1:
