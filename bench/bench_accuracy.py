@@ -44,6 +44,9 @@ fork-only reference graph and its true labels, in these settings:
 - ``full-nobark``: leading-branch points standing off the bark of their node kept on clouds without
   colour (``graph.bark_tolerance = 0``; not run unless asked for): the gain of
   :mod:`treeskel.stages.bark_shell` (with perfect pre-processing it does not run: the truth has no fringe).
+- ``oracle-nobarkspurs``, ``full-nobarkspurs``: side spurs that never leave another branch's bark kept
+  (``graph.min_spur_clearance = 0``; not run unless asked for): the gain of
+  :func:`treeskel.stages.spurs.fold_bark_spurs`.
 - ``full-noslack``: the context forest gated strictly, only on clouds the first forest is as sure of as
   of its least sure training tree (``branches.context_gate_slack = 1``; not run unless asked for): the
   gain of the gate's slack.
@@ -53,7 +56,8 @@ Usage::
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
         full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack,
         oracle-norefold,full-norefold,oracle-nojunctionfit,full-nojunctionfit,oracle-noforkfit,full-noforkfit,
-        oracle-notipgaps,full-notipgaps,oracle-notangent,full-notangent,full-nobark]
+        oracle-notipgaps,full-notipgaps,oracle-notangent,full-notangent,full-nobark,
+        oracle-nobarkspurs,full-nobarkspurs]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -154,6 +158,8 @@ def main(argv=None) -> int:
               "oracle-notangent": PipelineParams.model_validate({"trunk": {"junction_tangent": False}}),
               "full-notangent": PipelineParams.model_validate({"trunk": {"junction_tangent": False}}),
               "full-nobark": PipelineParams.model_validate({"graph": {"bark_tolerance": 0}}),
+              "oracle-nobarkspurs": PipelineParams.model_validate({"graph": {"min_spur_clearance": 0}}),
+              "full-nobarkspurs": PipelineParams.model_validate({"graph": {"min_spur_clearance": 0}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
     for seed, n, tilt, hole, colour in TREES[: args.trees]:

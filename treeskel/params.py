@@ -388,6 +388,15 @@ class GraphParams(BaseModel):
         "pre-processing 1 in 557 spurs whose tip matched a reference tip wound so, against 46 of 169 whose tip matched "
         "none.",
     )
+    min_spur_clearance: float = Field(
+        0.05, ge=0, le=0.5,
+        description="Side spurs none of whose nodes gets further than this outside the bark of the rest of the tree "
+        "(the nearest other nodes' centres and radii) are folded into their fork: a strip of bark the slices split off "
+        "a branch where a hole or a slanting cut broke its ring, strung along it, not a branch "
+        "(treeskel.stages.spurs.fold_bark_spurs; 0: keep, the paper's behaviour), m. 40 synthetic trees, perfect "
+        "pre-processing, at 0 / 3 / 5 / 8 / 12 cm: edges 79.68 / 81.01 / 81.70 / 82.38 / 81.61 %, nodes 92.13 / 91.95 / "
+        "91.88 / 91.88 / 91.03 %: 8 cm scored higher, but at 12 cm real short branches go, so the default keeps a margin.",
+    )
     min_tip_share: float = Field(
         0.5, ge=0, le=1,
         description="Nodes at the end of a leaf chain whose points are less than this share of the wood around them "
@@ -661,7 +670,7 @@ PAPER_BEHAVIOUR = {
     "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0,
               "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
-              "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "refold_spurs": False, "fork_fit": False,
+              "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "min_spur_clearance": 0, "refold_spurs": False, "fork_fit": False,
               "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0,
               "tip_gap_reach": 0, "bark_tolerance": 0},
 }

@@ -22,9 +22,15 @@ import numpy as np
 
 from treeskel.geometry.cylinder import fit_cylinder
 from treeskel.geometry.radius import points_by_node
-from treeskel.geometry.support import support, typical_support
 from treeskel.stages.branch_nodes import BranchClusters
 from treeskel.stages.leading import LeadingBranches, children_lists, depth_order
+from treeskel.stages.spurs import (
+    fold_bark_spurs,
+    fold_short_spurs,
+    fold_sparse_spurs,
+    fold_winding_spurs,
+    refold_short_spurs,
+)
 from treeskel.stages.trunk import Trunk, junction_height
 
 _DIRECTION_LENGTH = 0.25  # m of a branch used for its direction at the junction
@@ -117,6 +123,7 @@ def finish_nodes(
     min_spur_length: float = 0.0,
     min_spur_support: float = 0.0,
     min_spur_straightness: float = 0.0,
+    min_spur_clearance: float = 0.0,
     refold_spurs: bool = False,
     place_forks: Literal["parent_axis", "arm_meeting"] | None = "parent_axis",
     point_xyz: np.ndarray | None = None,
@@ -148,6 +155,9 @@ def finish_nodes(
     min_spur_straightness : float
         Side spurs whose tip lies closer to their fork than this share of their length are folded
         into the fork.
+    min_spur_clearance : float
+        Side spurs none of whose nodes stands further than this outside another branch's bark (the
+        nearest other nodes' centres and radii) are folded into the fork, m (:func:`fold_bark_spurs`).
     place_forks : {"parent_axis", "arm_meeting"} or None
         Move each branch fork to where its side branches' axes meet the parent's axis (for k-means
         clusters, whose centres lie off the axis near a fork), or to where the axes of all its arms
@@ -267,24 +277,26 @@ def finish_nodes(
     parent[chain[1:]] = chain[:-1]
 
     if min_spur_length > 0:
-        _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_length)
+        fold_short_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_length)
     if min_spur_support > 0:
-        _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_spur_support)
+        fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_spur_support)
+    slice_xyz = xyz
     if place_forks is not None:
-        slice_xyz = xyz
         if place_forks == "parent_axis":
             xyz = _forks_onto_parent_axis(xyz, parent, in_tree, is_trunk, points)
         else:
             xyz = _forks_at_arm_meeting(xyz, parent, in_tree, is_trunk, points, grouped if fork_fit else None)
         if refold_spurs and min_spur_length > 0:
-            _refold_spurs(slice_xyz, xyz, parent, in_tree, is_trunk, points, min_spur_length)
+            refold_short_spurs(slice_xyz, xyz, parent, in_tree, is_trunk, points, min_spur_length)
     if tip_nodes:
         xyz, parent, is_trunk, leading, radius, points, in_tree = _add_tips(
             clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree
         )
     if min_spur_straightness > 0:
         # on the final positions: the forks where the arms meet, the tips at the ends
-        _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_straightness)
+        fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, min_spur_straightness)
+    if min_spur_clearance > 0:
+        fold_bark_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_spur_clearance, before=slice_xyz)
     return NodeSet(xyz, parent, is_trunk, leading, radius, points, in_tree, chain)
 
 
@@ -463,134 +475,6 @@ def _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, child
             in_tree[u] = False
             parent[f] = parent[u]
             u = int(parent[f])
-
-
-def _fold_spurs(xyz, parent, in_tree, is_trunk, points, min_length) -> None:
-    """Fold leaf chains shorter than ``min_length`` into the branch fork they hang from (in place).
-
-    k-means slices a branch at arbitrary places, so a cluster on the flank of a branch can hang off
-    the path as a stub; every such stub is a false fork in the fork graph. Spurs are folded
-    shortest first and only while their fork keeps another child, so a real fork of two short
-    tips keeps its longer tip.
-    """
-    n_children = _child_counts(parent, in_tree)
-    spurs = [s for s in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children) if s[0] < min_length]
-    _fold(spurs, points, in_tree, n_children)
-
-
-def _refold_spurs(before, after, parent, in_tree, is_trunk, points, min_length) -> None:
-    """:func:`_fold_spurs` again on the placed forks (``after``; ``before``: the slice or cluster centres).
-
-    Placing a fork (where its arms meet, or on its parent's axis) can move it out along a spur and
-    leave that spur under ``min_length``: the same stub the first pass folds, measured from where the
-    fork really is. A fork left with one child is no fork: it goes back to its centre (in place on
-    ``after``), so the branch does not kink towards a meeting point that is gone.
-    """
-    was_fork = _child_counts(parent, in_tree) >= 2
-    _fold_spurs(after, parent, in_tree, is_trunk, points, min_length)
-    gone = was_fork & (_child_counts(parent, in_tree) < 2)
-    after[gone] = before[gone]
-
-
-def _child_counts(parent, in_tree) -> np.ndarray:
-    n_children = np.zeros(len(parent), np.int64)
-    np.add.at(n_children, parent[np.nonzero(in_tree & (parent >= 0))[0]], 1)
-    return n_children
-
-
-def _fold(spurs, points, in_tree, n_children) -> None:
-    """Fold ``(key, chain, fork)`` spurs into their forks, lowest key first (ties by the chain's leaf),
-    while the fork keeps another child (in place)."""
-    for _key, chain, fork in sorted(spurs, key=lambda s: (s[0], s[1][0])):
-        if n_children[fork] < 2:
-            continue
-        for node in chain:
-            points[fork] += points[node]
-            points[node] = 0
-            in_tree[node] = False
-        n_children[fork] -= 1
-
-
-def _chain_up(start: int, parent, is_trunk, n_children) -> list[int]:
-    """``start`` and the single-child branch nodes above it, up to (not including) the next fork,
-    trunk node or root."""
-    chain, cur = [int(start)], int(start)
-    while True:
-        up = int(parent[cur])
-        if up < 0 or is_trunk[up] or n_children[up] != 1:
-            return chain
-        chain.append(up)
-        cur = up
-
-
-def _leaf_chains(xyz, parent, in_tree, is_trunk, n_children):
-    """(length, chain leaf-first, fork) of every leaf chain hanging from a branch fork."""
-    leaves = np.nonzero(in_tree & ~is_trunk & (n_children == 0) & (parent >= 0))[0]
-    out = []
-    for leaf in leaves:
-        chain = _chain_up(leaf, parent, is_trunk, n_children)
-        fork = int(parent[chain[-1]])
-        if fork >= 0 and not is_trunk[fork]:
-            out.append((sum(float(np.linalg.norm(xyz[c] - xyz[parent[c]])) for c in chain), chain, fork))
-    return out
-
-
-#: A spur whose tip is this far from its fork or further reaches out like a branch, however it got
-#: there (a straight branch hung from its fork by a long first link winds by the measure below), m.
-WINDING_SPUR_MAX_REACH = 0.15
-
-
-def _fold_winding_spurs(xyz, parent, in_tree, is_trunk, points, min_straightness) -> None:
-    """Fold leaf chains whose tip lies closer to their fork than ``min_straightness`` of their length (in place).
-
-    A branch runs out from its fork; a chain that winds back towards it follows something else: the
-    bark round the rim of a hole, or the flank of a fork, strung into a loop by the level sets. Only
-    spurs whose tip stays within ``WINDING_SPUR_MAX_REACH`` of the fork; most winding first (the
-    lowest end-to-end over path length), only while the fork keeps another child.
-    """
-    n_children = _child_counts(parent, in_tree)
-    spurs = []
-    for length, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children):
-        reach = float(np.linalg.norm(xyz[chain[0]] - xyz[fork]))
-        straightness = reach / length if length > 0 else 1.0
-        if straightness < min_straightness and reach < WINDING_SPUR_MAX_REACH:
-            spurs.append((straightness, chain, fork))
-    _fold(spurs, points, in_tree, n_children)
-
-
-#: Sparse spurs longer than this are kept, m: the ones off the true skeleton are 0.1-0.5 m (a few
-#: clusters); a longer chain that carries few points is more likely a real branch the scan saw thinly
-#: (density falls with height and behind other wood) than a stray.
-SPARSE_SPUR_MAX_LENGTH = 0.6
-
-
-def _fold_sparse_spurs(xyz, parent, in_tree, is_trunk, points, radius, min_support) -> None:
-    """Fold leaf chains that carry few points for their length and thickness into their fork (in place).
-
-    Support is points per metre of axis and per metre of diameter: a scanned branch carries about as
-    many as the rest of the tree, a few clusters of stray twig or fringe points strung off a branch a
-    small share (on the pipeline's synthetic trees a tenth to a third). The typical value is the
-    median over the tree's fork-to-fork chains; spurs up to ``SPARSE_SPUR_MAX_LENGTH`` go sparsest
-    first, only while their fork keeps another child. A node of radius 0 (a cluster too small to
-    measure) counts as unsupported.
-    """
-    n_children = _child_counts(parent, in_tree)
-    kids = np.nonzero(in_tree & (parent >= 0))[0]
-    edge = np.zeros(len(parent))
-    edge[kids] = np.linalg.norm(xyz[kids] - xyz[parent[kids]], axis=1)
-
-    def chain_support(chain) -> float:
-        return support(points, edge, chain, 2 * float(np.median(radius[chain])))
-
-    # fork-to-fork chains: from every node that is a leaf or a fork up to the next fork
-    starts = np.nonzero(in_tree & ~is_trunk & (parent >= 0) & (n_children != 1))[0]
-    typical = typical_support((_chain_up(s, parent, is_trunk, n_children) for s in starts), points, edge, radius)
-    if typical <= 0:
-        return
-    spurs = [(chain_support(chain) / typical, chain, fork)
-             for length, chain, fork in _leaf_chains(xyz, parent, in_tree, is_trunk, n_children)
-             if length <= SPARSE_SPUR_MAX_LENGTH]
-    _fold([s for s in spurs if s[0] < min_support], points, in_tree, n_children)
 
 
 def _add_tips(clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree):
