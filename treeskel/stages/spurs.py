@@ -43,7 +43,15 @@ def refold_short_spurs(before, after, parent, in_tree, is_trunk, points, min_len
     """
     was_fork = child_counts(parent, in_tree) >= 2
     fold_short_spurs(after, parent, in_tree, is_trunk, points, min_length)
-    gone = was_fork & (child_counts(parent, in_tree) < 2)
+    restore_lost_forks(before, after, was_fork, child_counts(parent, in_tree))
+
+
+def restore_lost_forks(before, after, was_fork, n_children) -> None:
+    """Put back at ``before`` the nodes that were forks (``was_fork``) and now have fewer than two
+    children (in place on ``after``). Nodes beyond ``before`` (added since, such as tip nodes) are no
+    forks and stay."""
+    gone = np.flatnonzero(was_fork & (n_children < 2))
+    gone = gone[gone < len(before)]
     after[gone] = before[gone]
 
 
@@ -217,6 +225,4 @@ def fold_bark_spurs(xyz, parent, in_tree, is_trunk, points, radius, max_clearanc
     was_fork = n_children >= 2
     fold_into_forks(spurs, points, in_tree, n_children)
     if before is not None:
-        gone = np.flatnonzero(was_fork & (n_children < 2))
-        gone = gone[gone < len(before)]
-        xyz[gone] = before[gone]
+        restore_lost_forks(before, xyz, was_fork, n_children)
