@@ -47,6 +47,10 @@ fork-only reference graph and its true labels, in these settings:
 - ``oracle-nobarkspurs``, ``full-nobarkspurs``: side spurs that never leave another branch's bark kept
   (``graph.min_spur_clearance = 0``; not run unless asked for): the gain of
   :func:`treeskel.stages.spurs.fold_bark_spurs`.
+- ``full-nominorhalo``: the fringe off twigs left minor wood on clouds without colour
+  (``nodes.minor_halo_ratio = 0``; not run unless asked for): the gain of that test, seen in the
+  ``noise_filter`` row (the noise filter's OA over the points that are not truly ground; the graph
+  and the point assignment do not change).
 - ``full-noslack``: the context forest gated strictly, only on clouds the first forest is as sure of as
   of its least sure training tree (``branches.context_gate_slack = 1``; not run unless asked for): the
   gain of the gate's slack.
@@ -57,7 +61,7 @@ Usage::
         full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack,
         oracle-norefold,full-norefold,oracle-nojunctionfit,full-nojunctionfit,oracle-noforkfit,full-noforkfit,
         oracle-notipgaps,full-notipgaps,oracle-notangent,full-notangent,full-nobark,
-        oracle-nobarkspurs,full-nobarkspurs]
+        oracle-nobarkspurs,full-nobarkspurs,full-nominorhalo]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
 
@@ -81,11 +85,11 @@ from treeskel.pipeline import run, skeletonise  # noqa: E402
 from treeskel.synth import SynthParams, make_tree  # noqa: E402
 
 KMEANS = {"nodes": {"method": "kmeans"}, "graph": {"min_spur_length": 0.15}}
-METRICS = ("nodes", "edges", "length_weighted", "point_OA", "rest", "ground_tree", "major_minor")
+METRICS = ("nodes", "edges", "length_weighted", "point_OA", "rest", "ground_tree", "major_minor", "noise_filter")
 PAPER = {"nodes": 81.03, "edges": 70.59, "length_weighted": 74.48, "point_OA": 95.19, "ground_tree": 97.35,
          "major_minor": 97.28}
 FLOORS = {"nodes": ">= 90", "edges": ">= 85", "length_weighted": ">= 88", "point_OA": ">= 97", "rest": "<= 2",
-          "ground_tree": ">= 99", "major_minor": ">= 97.5"}
+          "ground_tree": ">= 99", "major_minor": ">= 97.5", "noise_filter": "-"}
 
 # (seed, points, tilt deg, hole rate, colour): spread over the issue's ranges.
 TREES = [
@@ -110,6 +114,7 @@ def scores(result, tree) -> dict[str, float]:
         "nodes": g.nodes_true_pct, "edges": g.edges_true_pct, "length_weighted": g.edges_length_weighted_pct,
         "point_OA": ev.points.overall_accuracy, "rest": ev.points.rest_pct,
         "ground_tree": stage.get("ground_tree"), "major_minor": stage.get("major_minor"),
+        "noise_filter": stage.get("noise_filter"),
     }
 
 
@@ -160,6 +165,7 @@ def main(argv=None) -> int:
               "full-nobark": PipelineParams.model_validate({"graph": {"bark_tolerance": 0}}),
               "oracle-nobarkspurs": PipelineParams.model_validate({"graph": {"min_spur_clearance": 0}}),
               "full-nobarkspurs": PipelineParams.model_validate({"graph": {"min_spur_clearance": 0}}),
+              "full-nominorhalo": PipelineParams.model_validate({"nodes": {"minor_halo_ratio": 0}}),
               "full": PipelineParams()}
     table: dict[str, list[dict]] = {s: [] for s in settings}
     for seed, n, tilt, hole, colour in TREES[: args.trees]:
@@ -189,7 +195,7 @@ def main(argv=None) -> int:
             cells.append(f"{np.mean(vals):15.2f}" if vals else f"{'-':>15s}")
         paper = f"{PAPER[m]:6.2f}" if m in PAPER else f"{'-':>6s}"
         print(f"| {m:16s} | {paper} | {FLOORS[m]:>6s} | " + " | ".join(cells) + " |")
-    print("\n(ground_tree and major_minor score the classifiers: with oracle preprocessing they are ~100 by construction,"
+    print("\n(ground_tree, major_minor and noise_filter score the classifiers: with oracle preprocessing they are ~100 by construction,"
           " short of 100 only where the 5 mm subsample merges points of two classes.)")
     if args.json:
         Path(args.json).write_text(json.dumps(table, indent=1))

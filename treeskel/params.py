@@ -301,6 +301,16 @@ class NodeParams(BaseModel):
         "0: every major point builds nodes (paper).",
     )
     halo_neighbours: int = Field(8, ge=2, le=64, description="Neighbours of the halo test.")
+    minor_halo_ratio: float = Field(
+        1.5, ge=0, le=10,
+        description="On clouds whose colour the colour-noise forest did not read, minor-branch points whose mean "
+        "distance to their halo_neighbours nearest wood points is over this times the median of their neighbours' own "
+        "are noise: the fringe off twigs, which nothing else can tell from them without colour (no plane test: a "
+        "twig's points lie along a line). Not on clouds sparser than graph.max_gap / 3 (median spacing of the wood), "
+        "where twig points are as far apart as the fringe is off them. Relabelled after the graph is built, which it "
+        "does not change. 32 synthetic "
+        "trees without colour, full pipeline: noise filter OA 96.0 -> 97.0 %. 0: keep them minor (paper).",
+    )
     halo_offset: float = Field(
         0.5, ge=0, le=10,
         description="A halo point must also lie off the plane of its halo_neighbours by more than this times its mean "
@@ -667,7 +677,7 @@ class PipelineParams(BaseModel):
 PAPER_BEHAVIOUR = {
     "trunk": {"crown_ring_width": 0, "refine_nodes": False, "junction_fit": False, "junction_tangent": False, "label_margin": 0,
               "top_label_margin": None},
-    "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0,
+    "nodes": {"method": "kmeans", "split_disconnected": False, "contract_radius": 0, "chunk_points": 0, "halo_ratio": 0, "minor_halo_ratio": 0,
               "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "min_spur_clearance": 0, "refold_spurs": False, "fork_fit": False,

@@ -31,7 +31,7 @@ from treeskel.stages.branch_nodes import cluster_branches, point_spacing
 from treeskel.stages.contacts import rejoin_contacts
 from treeskel.stages.finish import NodeSet, finish_nodes
 from treeskel.stages.graph import build_tree
-from treeskel.stages.halo import label_from_skeleton, nearest_node, sparse_halo
+from treeskel.stages.halo import halo_density, label_from_skeleton, nearest_node, sparse_halo
 from treeskel.stages.leading import depth_order, find_leading_branches
 from treeskel.stages.measure import empty_pruning, measure_and_prune
 from treeskel.stages.recentre import recentre_nodes
@@ -220,10 +220,20 @@ def skeletonise(
     # Stage 8a (before the trunk, which takes its points from the same major mask): the sparse halo.
     wood = np.flatnonzero(on_tree)
     halo = np.zeros(len(xyz), bool)
+    fringe = np.zeros(len(xyz), bool)
     node_params = params.nodes
-    halo[wood] = sparse_halo(
-        xyz[wood], major[wood], node_params.halo_ratio, node_params.halo_neighbours, node_params.halo_offset
-    )
+    # Without colour nothing else tells the fringe off twigs from the twigs; it is relabelled last, as
+    # the tip stages read the minor wood around the skeleton as the scan saw it. In a cloud sparser
+    # than the gap rule assumes, a twig's points are as far apart as the fringe is off it.
+    twig_test = (node_params.minor_halo_ratio > 0 and not getattr(pre, "colour_filtered", False)
+                 and 3 * point_spacing(xyz[wood]) <= params.graph.max_gap)
+    if (node_params.halo_ratio > 0 or twig_test) and len(wood) > node_params.halo_neighbours:
+        density = halo_density(xyz[wood], node_params.halo_neighbours)
+        halo[wood] = sparse_halo(xyz[wood], major[wood], node_params.halo_ratio, node_params.halo_neighbours,
+                                 node_params.halo_offset, density=density)
+        if twig_test:
+            fringe[wood] = sparse_halo(xyz[wood], (sub_labels == L.MINOR)[wood], node_params.minor_halo_ratio,
+                                       node_params.halo_neighbours, offset=0, density=density)
     major &= ~halo
 
     # Stage 7: trunk.
@@ -338,6 +348,7 @@ def skeletonise(
         top = float((nodes.xyz[stem_top_fork(nodes.parent, nodes.in_tree, nodes.trunk_chain)] - cyl.point) @ cyl.axis)
         sub_labels = relabel_above_top(xyz, sub_labels, cyl.point, cyl.axis, top,
                                        margin=params.trunk.top_label_margin, reach=params.trunk.top_label_reach)
+    sub_labels[fringe & (sub_labels == L.MINOR)] = L.NOISE
     labels = sub_labels[inverse]
     graph, new_id = _tree_graph(pre.transform, nodes, lead, labels)
     clock.stage("leading_branches", _STAGES[3][1])

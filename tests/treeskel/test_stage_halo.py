@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from treeskel.params import PipelineParams
-from treeskel.stages.halo import label_from_skeleton, sparse_halo
+from treeskel.stages.halo import halo_density, label_from_skeleton, sparse_halo
 
 
 def _branch_with_fringe(seed: int = 0, holes: bool = False):
@@ -55,6 +55,17 @@ def test_only_candidates_and_ratio_zero():
     assert not sparse_halo(xyz, only_bark, ratio=1.5)[len(bark):].any()
 
 
+def test_a_shared_neighbour_search_gives_the_same_halo():
+    bark, fringe = _branch_with_fringe(5, holes=True)
+    xyz = np.r_[bark, fringe]
+    every = np.ones(len(xyz), bool)
+    density = halo_density(xyz, 8)
+    for offset in (0, 0.5):
+        alone = sparse_halo(xyz, every, ratio=1.5, offset=offset)
+        assert alone.any()
+        assert np.array_equal(alone, sparse_halo(xyz, every, ratio=1.5, offset=offset, density=density))
+
+
 def test_halo_points_take_the_nearest_skeleton_label_or_noise():
     xyz = np.array([[0.0, 0, 0], [0.0, 0.01, 0], [0.0, 0.02, 0.02], [0.5, 0, 0]])
     halo = np.array([False, True, True, True])
@@ -66,3 +77,83 @@ def test_halo_points_take_the_nearest_skeleton_label_or_noise():
 def test_paper_behaviour_keeps_every_major_point():
     assert PipelineParams.paper().nodes.halo_ratio == 0
     assert PipelineParams().nodes.halo_ratio == 1.5
+
+
+def _tree_with_fringed_twigs():
+    """The hand-made tree with a 6 mm twig off every scaffold, called minor, and a fringe 5-30 mm off each twig."""
+    from tests.treeskel._trees import hand_tree, tube
+
+    tree = hand_tree(seed=4)
+    rng = np.random.default_rng(4)
+    twigs, fringe = [], []
+    for k in range(3):
+        az = 2 * np.pi * k / 3 + 0.3
+        d = np.array([np.cos(az), np.sin(az), 1.0]) / np.sqrt(2)
+        base = np.array([0, 0, tree.stem_top]) + 0.3 * d
+        out = np.array([np.cos(az - 1.2), np.sin(az - 1.2), 0.5])
+        out /= np.linalg.norm(out)
+        start, end = base + 0.06 * out, base + 0.5 * out
+        twig = tube(start, end, 0.006, 0.005, rng)
+        twig += rng.normal(0, 0.0015, twig.shape)
+        src = twig[rng.choice(len(twig), 40)]
+        axis_pt = start + np.outer((src - start) @ out, out)
+        normal = (src - axis_pt) / np.linalg.norm(src - axis_pt, axis=1)[:, None]
+        twigs.append(twig)
+        fringe.append(src + normal * (0.005 + np.abs(rng.normal(0, 0.01, 40)))[:, None])
+    xyz = np.vstack([tree.xyz, *twigs, *fringe])
+    minor = np.zeros(len(xyz), bool)
+    minor[len(tree.xyz):] = True
+    return xyz, len(tree.xyz), len(tree.xyz) + sum(map(len, twigs)), minor
+
+
+def test_the_pipeline_makes_the_fringe_off_twigs_noise_only_where_colour_did_not_filter_it():
+    import dataclasses
+
+    from tests.treeskel._trees import perfect_pre
+    from treeskel import labels as L
+    from treeskel.cloud import Cloud
+    from treeskel.pipeline import skeletonise
+
+    xyz, n_major, n_wood, minor = _tree_with_fringed_twigs()
+    pre = perfect_pre(xyz)
+    pre = dataclasses.replace(pre, labels=np.where(minor, L.MINOR, pre.labels).astype(np.int32))
+    cloud = Cloud(xyz)
+    plain = skeletonise(cloud, pre).labels
+    coloured = skeletonise(cloud, dataclasses.replace(pre, colour_filtered=True)).labels
+    no_test = PipelineParams.model_validate({"nodes": {"minor_halo_ratio": 0}})
+    off = skeletonise(cloud, pre, no_test).labels
+    assert (off[n_wood:] == L.MINOR).all()  # without the test the fringe is the twigs'
+    assert (plain[n_wood:] == L.NOISE).mean() > 0.8
+    assert (plain[n_major:n_wood] == L.MINOR).mean() > 0.97  # the twigs stay minor
+    assert np.array_equal(plain[:n_major], off[:n_major])  # the major wood does not see it
+    assert np.array_equal(coloured, skeletonise(cloud, dataclasses.replace(pre, colour_filtered=True), no_test).labels)
+    assert (coloured[n_wood:] == L.MINOR).all()
+
+
+def test_a_cloud_sparser_than_the_gap_rule_keeps_its_twigs():
+    import dataclasses
+
+    from tests.treeskel._trees import perfect_pre
+    from treeskel import labels as L
+    from treeskel.cloud import Cloud
+    from treeskel.pipeline import skeletonise
+
+    xyz, _, n_wood, minor = _tree_with_fringed_twigs()
+    xyz = xyz * 4  # points 1.5 cm apart: the spacing a lidar scan of a crown often has
+    pre = perfect_pre(xyz, cylinder=((0, 0, 2.0), (0, 0, 1), 0.4))
+    pre = dataclasses.replace(pre, labels=np.where(minor, L.MINOR, pre.labels).astype(np.int32))
+    cloud = Cloud(xyz)
+    kept = skeletonise(cloud, pre).labels
+    assert (kept[n_wood:] == L.MINOR).all()
+    assert np.array_equal(kept, skeletonise(cloud, pre, PipelineParams.model_validate({"nodes": {"minor_halo_ratio": 0}})).labels)
+
+
+def test_the_minor_halo_is_validated_and_off_in_the_papers_behaviour():
+    import pytest
+    from pydantic import ValidationError
+
+    assert PipelineParams().nodes.minor_halo_ratio == 1.5
+    assert PipelineParams.paper().nodes.minor_halo_ratio == 0
+    for bad in (-0.1, 11):
+        with pytest.raises(ValidationError):
+            PipelineParams.model_validate({"nodes": {"minor_halo_ratio": bad}})

@@ -17,6 +17,11 @@ gained 0.6-1.1 points of node and 1.0-1.8 points of edge matching; with perfect 
 taken for wood) it changes almost nothing (without the plane test it cost 5 points of node matching
 there: hole edges). ``ratio = 0`` keeps every major point (paper).
 
+The same factor finds the fringe the branch forest called minor, around twigs: on clouds without
+colour the pipeline makes minor points over ``nodes.minor_halo_ratio`` noise, without the plane test
+(a twig's points lie along a line, not in a surface), sharing the neighbour search
+(:func:`halo_density`).
+
 Examples
 --------
 >>> import numpy as np
@@ -36,8 +41,17 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
+def halo_density(xyz: np.ndarray, neighbours: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each point's mean distance to its ``neighbours`` nearest others, the median of the same over
+    those neighbours, and their indices: what :func:`sparse_halo` reads, to share between its calls."""
+    dist, idx = cKDTree(xyz).query(xyz, neighbours + 1, workers=-1)
+    mean = dist[:, 1:].mean(axis=1)
+    return mean, np.median(mean[idx[:, 1:]], axis=1), idx
+
+
 def sparse_halo(
-    xyz: np.ndarray, candidates: np.ndarray, ratio: float, neighbours: int = 8, offset: float = 0.5
+    xyz: np.ndarray, candidates: np.ndarray, ratio: float, neighbours: int = 8, offset: float = 0.5,
+    *, density: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Boolean mask of the ``candidates`` that float sparsely over denser wood.
 
@@ -55,13 +69,13 @@ def sparse_halo(
         ... and that lies off the plane through those neighbours by more than this times its mean
         distance to them. Bark at the edge of a hole is sparse as well, but it lies in its
         neighbours' surface; fringe floats above it.
+    density : tuple, optional
+        :func:`halo_density` of ``xyz`` with the same ``neighbours``, when the caller has it.
     """
     flagged = np.zeros(len(xyz), dtype=bool)
     if ratio <= 0 or len(xyz) <= neighbours or not candidates.any():
         return flagged
-    dist, idx = cKDTree(xyz).query(xyz, neighbours + 1, workers=-1)
-    mean = dist[:, 1:].mean(axis=1)
-    local = np.median(mean[idx[:, 1:]], axis=1)
+    mean, local, idx = halo_density(xyz, neighbours) if density is None else density
     flagged[candidates] = mean[candidates] > ratio * np.maximum(local[candidates], 1e-9)
     sparse = np.flatnonzero(flagged)
     if len(sparse) == 0 or offset <= 0:
