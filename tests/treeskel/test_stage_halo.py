@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
+from treeskel import labels as L
+from treeskel.cloud import Cloud
 from treeskel.params import PipelineParams
+from treeskel.pipeline import skeletonise
 from treeskel.stages.halo import halo_density, label_from_skeleton, sparse_halo
 
 
@@ -79,9 +84,11 @@ def test_paper_behaviour_keeps_every_major_point():
     assert PipelineParams().nodes.halo_ratio == 1.5
 
 
-def _tree_with_fringed_twigs():
-    """The hand-made tree with a 6 mm twig off every scaffold, called minor, and a fringe 5-30 mm off each twig."""
-    from tests.treeskel._trees import hand_tree, tube
+def _tree_with_fringed_twigs(scale: float = 1.0):
+    """The hand-made tree with a 6 mm twig off every scaffold and a fringe 5-30 mm off each twig, as a
+    cloud without colour and its perfect pre-processing with the twigs and fringe called minor; and
+    where the twigs and the fringe start in it. ``scale`` stretches it, spacing included."""
+    from tests.treeskel._trees import hand_tree, perfect_pre, tube
 
     tree = hand_tree(seed=4)
     rng = np.random.default_rng(4)
@@ -100,52 +107,34 @@ def _tree_with_fringed_twigs():
         normal = (src - axis_pt) / np.linalg.norm(src - axis_pt, axis=1)[:, None]
         twigs.append(twig)
         fringe.append(src + normal * (0.005 + np.abs(rng.normal(0, 0.01, 40)))[:, None])
-    xyz = np.vstack([tree.xyz, *twigs, *fringe])
-    minor = np.zeros(len(xyz), bool)
-    minor[len(tree.xyz):] = True
-    return xyz, len(tree.xyz), len(tree.xyz) + sum(map(len, twigs)), minor
+    xyz = np.vstack([tree.xyz, *twigs, *fringe]) * scale
+    n_major, n_wood = len(tree.xyz), len(tree.xyz) + sum(map(len, twigs))
+    pre = perfect_pre(xyz, cylinder=((0, 0, 0.5 * scale), (0, 0, 1), 0.1 * scale))
+    labels = np.where(np.arange(len(xyz)) >= n_major, L.MINOR, L.UNASSIGNED).astype(np.int32)
+    return Cloud(xyz), dataclasses.replace(pre, labels=labels), n_major, n_wood
+
+
+NO_TWIG_TEST = PipelineParams.model_validate({"nodes": {"minor_halo_ratio": 0}})
 
 
 def test_the_pipeline_makes_the_fringe_off_twigs_noise_only_where_colour_did_not_filter_it():
-    import dataclasses
-
-    from tests.treeskel._trees import perfect_pre
-    from treeskel import labels as L
-    from treeskel.cloud import Cloud
-    from treeskel.pipeline import skeletonise
-
-    xyz, n_major, n_wood, minor = _tree_with_fringed_twigs()
-    pre = perfect_pre(xyz)
-    pre = dataclasses.replace(pre, labels=np.where(minor, L.MINOR, pre.labels).astype(np.int32))
-    cloud = Cloud(xyz)
+    cloud, pre, n_major, n_wood = _tree_with_fringed_twigs()
     plain = skeletonise(cloud, pre).labels
-    coloured = skeletonise(cloud, dataclasses.replace(pre, colour_filtered=True)).labels
-    no_test = PipelineParams.model_validate({"nodes": {"minor_halo_ratio": 0}})
-    off = skeletonise(cloud, pre, no_test).labels
+    off = skeletonise(cloud, pre, NO_TWIG_TEST).labels
     assert (off[n_wood:] == L.MINOR).all()  # without the test the fringe is the twigs'
     assert (plain[n_wood:] == L.NOISE).mean() > 0.8
     assert (plain[n_major:n_wood] == L.MINOR).mean() > 0.97  # the twigs stay minor
     assert np.array_equal(plain[:n_major], off[:n_major])  # the major wood does not see it
-    assert np.array_equal(coloured, skeletonise(cloud, dataclasses.replace(pre, colour_filtered=True), no_test).labels)
-    assert (coloured[n_wood:] == L.MINOR).all()
+    coloured = dataclasses.replace(pre, colour_filtered=True)
+    assert (skeletonise(cloud, coloured).labels[n_wood:] == L.MINOR).all()
+    assert np.array_equal(skeletonise(cloud, coloured).labels, skeletonise(cloud, coloured, NO_TWIG_TEST).labels)
 
 
 def test_a_cloud_sparser_than_the_gap_rule_keeps_its_twigs():
-    import dataclasses
-
-    from tests.treeskel._trees import perfect_pre
-    from treeskel import labels as L
-    from treeskel.cloud import Cloud
-    from treeskel.pipeline import skeletonise
-
-    xyz, _, n_wood, minor = _tree_with_fringed_twigs()
-    xyz = xyz * 4  # points 1.5 cm apart: the spacing a lidar scan of a crown often has
-    pre = perfect_pre(xyz, cylinder=((0, 0, 2.0), (0, 0, 1), 0.4))
-    pre = dataclasses.replace(pre, labels=np.where(minor, L.MINOR, pre.labels).astype(np.int32))
-    cloud = Cloud(xyz)
+    cloud, pre, _, n_wood = _tree_with_fringed_twigs(scale=4)  # points 1.5 cm apart, as lidar of a crown often is
     kept = skeletonise(cloud, pre).labels
     assert (kept[n_wood:] == L.MINOR).all()
-    assert np.array_equal(kept, skeletonise(cloud, pre, PipelineParams.model_validate({"nodes": {"minor_halo_ratio": 0}})).labels)
+    assert np.array_equal(kept, skeletonise(cloud, pre, NO_TWIG_TEST).labels)
 
 
 def test_the_minor_halo_is_validated_and_off_in_the_papers_behaviour():
