@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from treeskel import __version__
 from treeskel import labels as L
@@ -219,20 +220,23 @@ def skeletonise(
 
     # Stage 8a (before the trunk, which takes its points from the same major mask): the sparse halo.
     wood = np.flatnonzero(on_tree)
+    wood_xyz = xyz[wood]
     halo = np.zeros(len(xyz), bool)
     fringe = np.zeros(len(xyz), bool)
     node_params = params.nodes
     # Without colour nothing else tells the fringe off twigs from the twigs; it is relabelled last, as
     # the tip stages read the minor wood around the skeleton as the scan saw it. In a cloud sparser
     # than the gap rule assumes, a twig's points are as far apart as the fringe is off it.
-    twig_test = (node_params.minor_halo_ratio > 0 and not getattr(pre, "colour_filtered", False)
-                 and 3 * point_spacing(xyz[wood]) <= params.graph.max_gap)
+    twig_test = node_params.minor_halo_ratio > 0 and not getattr(pre, "colour_filtered", False)
+    # one KD-tree of the wood serves the spacing and the density
+    wood_tree = cKDTree(wood_xyz) if node_params.halo_ratio > 0 or twig_test else None
+    twig_test = twig_test and 3 * point_spacing(wood_xyz, tree=wood_tree) <= params.graph.max_gap
     if (node_params.halo_ratio > 0 or twig_test) and len(wood) > node_params.halo_neighbours:
-        density = halo_density(xyz[wood], node_params.halo_neighbours)
-        halo[wood] = sparse_halo(xyz[wood], major[wood], node_params.halo_ratio, node_params.halo_neighbours,
+        density = halo_density(wood_xyz, node_params.halo_neighbours, tree=wood_tree)
+        halo[wood] = sparse_halo(wood_xyz, major[wood], node_params.halo_ratio, node_params.halo_neighbours,
                                  node_params.halo_offset, density=density)
         if twig_test:
-            fringe[wood] = sparse_halo(xyz[wood], (sub_labels == L.MINOR)[wood], node_params.minor_halo_ratio,
+            fringe[wood] = sparse_halo(wood_xyz, (sub_labels == L.MINOR)[wood], node_params.minor_halo_ratio,
                                        node_params.halo_neighbours, offset=0, density=density)
     major &= ~halo
 

@@ -62,12 +62,13 @@ def occupied_voxels(xyz: np.ndarray, size: float) -> int:
     return len(np.unique(ijk, axis=0))
 
 
-def point_spacing(xyz: np.ndarray, sample: int = 20_000) -> float:
-    """Median distance from a point to its nearest neighbour (on a fixed subset of at most ``sample`` points)."""
+def point_spacing(xyz: np.ndarray, sample: int = 20_000, *, tree: cKDTree | None = None) -> float:
+    """Median distance from a point to its nearest neighbour (on a fixed subset of at most ``sample`` points);
+    ``tree``: a KD-tree of ``xyz`` the caller already has."""
     if len(xyz) < 2:
         return 0.0
     step = max(len(xyz) // sample, 1)
-    d, _ = cKDTree(xyz).query(xyz[::step], k=2)
+    d, _ = (cKDTree(xyz) if tree is None else tree).query(xyz[::step], k=2)
     return float(np.median(d[:, 1]))
 
 

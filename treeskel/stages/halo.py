@@ -41,10 +41,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-def halo_density(xyz: np.ndarray, neighbours: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def halo_density(
+    xyz: np.ndarray, neighbours: int = 8, *, tree: cKDTree | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each point's mean distance to its ``neighbours`` nearest others, the median of the same over
-    those neighbours, and their indices: what :func:`sparse_halo` reads, to share between its calls."""
-    dist, idx = cKDTree(xyz).query(xyz, neighbours + 1, workers=-1)
+    those neighbours, and their indices: what :func:`sparse_halo` reads, to share between its calls
+    (``tree``: a KD-tree of ``xyz`` the caller already has)."""
+    dist, idx = (cKDTree(xyz) if tree is None else tree).query(xyz, neighbours + 1, workers=-1)
     mean = dist[:, 1:].mean(axis=1)
     return mean, np.median(mean[idx[:, 1:]], axis=1), idx
 
