@@ -181,18 +181,19 @@ def main(argv=None) -> int:
             row = scores(result, tree) | {"seed": seed, "points": n, "tilt": tilt, "hole": hole, "colour": colour,
                                           "seconds": time.perf_counter() - t}
             table[s].append(row)
-            print(f"{s:16s} seed {seed} {n:>8d} pts tilt {tilt:4.1f} holes {hole:.2f} colour {colour!s:5s} | "
+            print(f"{s:20s} seed {seed} {n:>8d} pts tilt {tilt:4.1f} holes {hole:.2f} colour {colour!s:5s} | "
                   + " ".join(f"{m} {fmt(row[m])}" for m in METRICS) + f" | {row['seconds']:.1f} s", flush=True)
 
     print("\nMean over trees (percent)\n")
-    header = f"| {'metric':16s} | {'paper':>6s} | {'floor':>6s} | " + " | ".join(f"{s:>15s}" for s in settings) + " |"
+    width = {s: max(15, len(s)) for s in settings}  # a column as wide as its setting's name
+    header = f"| {'metric':16s} | {'paper':>6s} | {'floor':>6s} | " + " | ".join(f"{s:>{width[s]}s}" for s in settings) + " |"
     print(header)
     print("|" + "|".join("-" * len(c) for c in header.split("|")[1:-1]) + "|")
     for m in METRICS:
         cells = []
         for s in settings:
             vals = [r[m] for r in table[s] if r[m] is not None]
-            cells.append(f"{np.mean(vals):15.2f}" if vals else f"{'-':>15s}")
+            cells.append(f"{np.mean(vals):{width[s]}.2f}" if vals else f"{'-':>{width[s]}s}")
         paper = f"{PAPER[m]:6.2f}" if m in PAPER else f"{'-':>6s}"
         print(f"| {m:16s} | {paper} | {FLOORS[m]:>6s} | " + " | ".join(cells) + " |")
     print("\n(ground_tree, major_minor and noise_filter score the classifiers: with oracle preprocessing they are ~100 by construction,"

@@ -99,3 +99,29 @@ def test_parent_nodes_a_fork_moved_back_past_are_folded_into_it():
     parent = np.array([-1, 0, 1, 2, 3, 4, 5, 5])
     _drop_passed_parents(before, before.copy(), parent, in_tree, is_trunk, np.full(8, 10.0), children, reach=0.35)
     assert in_tree.all() and parent[5] == 4
+
+
+def test_the_nearest_reached_point_of_every_cut_off_piece_is_the_unbounded_search_s():
+    # Pieces near the reached points, a few decimetres off and metres off: each piece's nearest
+    # point, its distance and the reached point it finds are those of a plain nearest-point search.
+    from scipy.spatial import cKDTree
+
+    from treeskel.stages.level_sets import _nearest_reached
+
+    rng = np.random.default_rng(3)
+    reached = rng.uniform(-0.5, 0.5, (5000, 3)) * [1, 1, 4]
+    pieces, comp = [], []
+    for c, offset in enumerate([0.02, 0.1, 0.3, 0.9, 1.7, 3.0, 6.0]):
+        centre = np.array([0.5 + offset, 0.3 * c - 1.0, 0.2 * c])
+        pieces.append(centre + rng.normal(0, 0.05 + 0.02 * c, (200 + 50 * c, 3)))
+        comp.append(np.full(len(pieces[-1]), c))
+    pts, comp = np.vstack(pieces), np.concatenate(comp)
+    tree = cKDTree(reached)
+    gap, near = _nearest_reached(tree, pts, comp)
+    full_gap, full_near = tree.query(pts)
+    for c in np.unique(comp):
+        mine = np.flatnonzero(comp == c)
+        best = mine[np.argmin(full_gap[mine])]
+        assert mine[np.argmin(gap[mine])] == best
+        assert gap[best] == full_gap[best] and near[best] == full_near[best]
+        assert np.all(gap[mine] >= full_gap[mine])  # never nearer than the truth, inf where not searched

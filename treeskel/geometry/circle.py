@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 
@@ -49,33 +50,57 @@ def _coverage(uv: np.ndarray, centre: np.ndarray, bins: int = 24) -> float:
     return float(len(occupied) * 360.0 / bins)
 
 
-def _refine(uv: np.ndarray, centre: np.ndarray, radius: float, huber: float, iterations: int = 10):
-    """Gauss-Newton on geometric distances with Huber weights (IRLS); the 3x3 normal equations by hand."""
-    cx, cy = float(centre[0]), float(centre[1])
-    r = float(radius)
-    u, v = uv[:, 0], uv[:, 1]
+@nb.njit(cache=True)
+def _refine_kernel(u, v, cx, cy, r, huber, iterations):  # pragma: no cover - compiled
+    n = len(u)
     for _ in range(iterations):
-        dx, dy = u - cx, v - cy
-        dist = np.sqrt(dx * dx + dy * dy)
-        dist[dist < 1e-12] = 1e-12
-        res = dist - r
-        a = np.abs(res)
-        w = np.where(a <= huber, 1.0, huber / np.maximum(a, 1e-15))
-        jx, jy = -dx / dist, -dy / dist  # d res / d (cx, cy); d res / d r = -1
-        wjx, wjy = w * jx, w * jy
-        m = np.array([[wjx @ jx, wjx @ jy, -wjx.sum()],
-                      [0.0, wjy @ jy, -wjy.sum()],
-                      [0.0, 0.0, w.sum()]])
-        m[1, 0], m[2, 0], m[2, 1] = m[0, 1], m[0, 2], m[1, 2]
-        g = -np.array([wjx @ res, wjy @ res, -(w @ res)])
-        try:
-            step = np.linalg.solve(m + 1e-12 * np.eye(3), g)
-        except np.linalg.LinAlgError:
+        sxx = sxy = syy = sx = sy = sw = g0 = g1 = g2 = 0.0
+        for k in range(n):
+            dx, dy = u[k] - cx, v[k] - cy
+            dist = max(np.sqrt(dx * dx + dy * dy), 1e-12)
+            res = dist - r
+            a = abs(res)
+            w = 1.0 if a <= huber else huber / max(a, 1e-15)
+            jx, jy = -dx / dist, -dy / dist  # d res / d (cx, cy); d res / d r = -1
+            sxx += w * jx * jx
+            sxy += w * jx * jy
+            syy += w * jy * jy
+            sx += w * jx
+            sy += w * jy
+            sw += w
+            g0 += w * jx * res
+            g1 += w * jy * res
+            g2 += w * res
+        # normal equations [[sxx, sxy, -sx], [sxy, syy, -sy], [-sx, -sy, sw]] step = [-g0, -g1, g2]
+        a00, a01, a02 = sxx + 1e-12, sxy, -sx
+        a11, a12, a22 = syy + 1e-12, -sy, sw + 1e-12
+        b0, b1, b2 = -g0, -g1, g2
+        c00 = a11 * a22 - a12 * a12
+        c01 = a02 * a12 - a01 * a22
+        c02 = a01 * a12 - a02 * a11
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        if det == 0.0 or not np.isfinite(det):
             break
-        cx, cy, r = cx + step[0], cy + step[1], r + step[2]
-        if abs(step).max() < 1e-7:
+        c11 = a00 * a22 - a02 * a02
+        c12 = a01 * a02 - a00 * a12
+        c22 = a00 * a11 - a01 * a01
+        s0 = (c00 * b0 + c01 * b1 + c02 * b2) / det
+        s1 = (c01 * b0 + c11 * b1 + c12 * b2) / det
+        s2 = (c02 * b0 + c12 * b1 + c22 * b2) / det
+        cx, cy, r = cx + s0, cy + s1, r + s2
+        if max(abs(s0), abs(s1), abs(s2)) < 1e-7:
             break
-    return np.array([cx, cy]), abs(r)
+    return cx, cy, abs(r)
+
+
+def _refine(uv: np.ndarray, centre: np.ndarray, radius: float, huber: float, iterations: int = 10):
+    """Gauss-Newton on geometric distances with Huber weights (IRLS), the 3x3 normal equations solved
+    by their adjugate. Compiled: a cross-section has tens to hundreds of points, where a numpy
+    iteration is all call overhead (two fits per node, some 4,000 at 2M input points, took 1.3 s)."""
+    u = np.ascontiguousarray(uv[:, 0], dtype=np.float64)
+    v = np.ascontiguousarray(uv[:, 1], dtype=np.float64)
+    cx, cy, r = _refine_kernel(u, v, float(centre[0]), float(centre[1]), float(radius), float(huber), iterations)
+    return np.array([cx, cy]), r
 
 
 def fit_circle(

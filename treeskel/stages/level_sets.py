@@ -43,6 +43,42 @@ def geodesic_distance(graph: coo_matrix, sources: np.ndarray) -> np.ndarray:
     return dijkstra(graph.tocsr(), directed=False, indices=sources, min_only=True)
 
 
+#: Search radii of :func:`_nearest_reached`, m; pieces still without a point within the last are bounded approximately.
+_GAP_LEVELS = (0.05, 0.2)
+
+
+def _nearest_reached(tree: cKDTree, pts: np.ndarray, comp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each point's distance to, and index of, its nearest point in ``tree``, exact for every point as
+    near as the nearest of its piece ``comp``; the others may get ``inf`` (index ``tree.n``).
+
+    Only each piece's nearest point is used. An unbounded search from points far from every tree
+    point is slow (40 k points of pieces cut off by holes took 1.2 s at 2M input points), so the
+    search grows: pieces with a point within a radius are done at that radius, and only the rest are
+    searched again wider. The far rest first get an approximate distance (within twice the true
+    one), which bounds each piece's minimum, and only points that may reach it are searched exactly,
+    within that bound. Each piece's minimum and the points attaining it are an unbounded search's.
+    """
+    gap = np.full(len(pts), np.inf)
+    near = np.full(len(pts), tree.n, np.int64)
+    todo = np.arange(len(pts))
+    n_comp = int(comp.max()) + 1 if len(comp) else 0
+    for radius in _GAP_LEVELS:
+        if len(todo) == 0:
+            return gap, near
+        gap[todo], near[todo] = tree.query(pts[todo], distance_upper_bound=radius)
+        found = np.zeros(n_comp, bool)
+        found[comp[todo][np.isfinite(gap[todo])]] = True
+        todo = todo[~found[comp[todo]]]
+    approx, _ = tree.query(pts[todo], eps=1.0)  # at most twice the true distance
+    bound = np.full(n_comp, np.inf)
+    np.minimum.at(bound, comp[todo], approx)
+    could = approx / 2 <= bound[comp[todo]]  # the true distance is at least half the approximate one
+    for c in np.unique(comp[todo]):
+        cand = todo[could & (comp[todo] == c)]
+        gap[cand], near[cand] = tree.query(pts[cand], distance_upper_bound=bound[c] * (1 + 1e-9) + 1e-12)
+    return gap, near
+
+
 def _continue_cut_off(xyz: np.ndarray, graph: coo_matrix, dist: np.ndarray, start: np.ndarray) -> np.ndarray:
     """Distances for the points no source reaches: each cut-off piece measured from its point nearest
     to the reached points, starting at that reached point's distance plus the gap."""
@@ -55,16 +91,15 @@ def _continue_cut_off(xyz: np.ndarray, graph: coo_matrix, dist: np.ndarray, star
     _, comp = connected_components(sub, directed=False)
     reached = np.nonzero(~lost & start)[0]
     if len(reached):
-        gap, near = cKDTree(xyz[reached]).query(xyz[idx])
-        offset_at = dist[reached[near]] + gap
+        gap, near = _nearest_reached(cKDTree(xyz[reached]), xyz[idx], comp)
     else:
         gap = xyz[idx, 2] - xyz[idx, 2].min()  # nothing reached at all: measure from each piece's lowest point
-        offset_at = np.zeros(len(idx))
     order = np.lexsort((gap, comp))
     first = order[np.r_[True, comp[order][1:] != comp[order][:-1]]]
     local = geodesic_distance(sub, first)
     offset = np.empty(comp.max() + 1)
-    offset[comp[first]] = offset_at[first]
+    # each piece starts at its nearest point's reached neighbour's distance plus the gap (exact there)
+    offset[comp[first]] = dist[reached[near[first]]] + gap[first] if len(reached) else 0.0
     dist[idx] = local + offset[comp]
     return dist
 

@@ -175,15 +175,16 @@ def bark_radius(parent, in_tree, radius) -> np.ndarray:
     return wide
 
 
-def bark_clearance(xyz, in_tree, wide, chain, tree: cKDTree | None = None) -> float:
+def bark_clearance(xyz, in_tree, wide, chain, tree: cKDTree | None = None, live: np.ndarray | None = None) -> float:
     """How far the spur ``chain`` gets from the bark of the rest of the tree, m.
 
     For each node of the chain, the least over the nearest other nodes in the tree (outside the
     chain) of its distance to their centre less their radius ``wide`` (:func:`bark_radius`); the
-    largest of these over the chain. ``tree``: a KD-tree of ``xyz[np.flatnonzero(in_tree)]``, when
-    one is at hand. Infinite when the tree has no other node.
+    largest of these over the chain. ``live`` (``np.flatnonzero(in_tree)``) and ``tree`` (a KD-tree of
+    ``xyz[live]``), when at hand: a caller measuring many spurs builds them once. Infinite when the
+    tree has no other node.
     """
-    live = np.flatnonzero(in_tree)
+    live = np.flatnonzero(in_tree) if live is None else live
     tree = cKDTree(xyz[live]) if tree is None else tree
     k = min(len(live), len(chain) + _BARK_NEIGHBOURS)
     if k == 0:
@@ -219,7 +220,7 @@ def fold_bark_spurs(xyz, parent, in_tree, is_trunk, points, radius, max_clearanc
     tree = cKDTree(xyz[live])
     spurs = []
     for _length, chain, fork in leaf_chains(xyz, parent, in_tree, is_trunk, n_children):
-        clearance = bark_clearance(xyz, in_tree, wide, np.asarray(chain), tree)
+        clearance = bark_clearance(xyz, in_tree, wide, np.asarray(chain), tree, live)
         if clearance < max_clearance:
             spurs.append((clearance, chain, fork))
     was_fork = n_children >= 2
