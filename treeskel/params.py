@@ -449,13 +449,16 @@ class GraphParams(BaseModel):
         "major point, the paper's behaviour), m.",
     )
     contact_tip_gap: float = Field(
-        0.15, ge=0, le=1,
+        0.45, ge=0, le=1,
         description="Two branch tips this close (between their nodes), heading at each other, are one branch reached "
         "from both ends through a contact with another branch (a crossing); the piece hanging at the contact is turned "
         "round and hung from the other tip (treeskel.stages.contacts; 0: keep, the paper's behaviour), m. Tips whose "
         "points do not touch (a hole between them) count only when the crossing branch's part beyond the contact is "
         "found. On the pruning seed sets the split tips that touched lay 3 cm apart, those parted by a hole 7-14 cm; "
-        "two tips of different branches heading for the crown's centre lay 13 cm apart. A crossing branch reached "
+        "two tips of different branches heading for the crown's centre lay 13 cm apart. 0.15 -> 0.45 m (holes of a "
+        "hole rate of 0.5 part split tips by up to 40 cm), full pipeline on 64 synthetic trees, nodes / edges / "
+        "length-weighted / point OA: 84.86 / 73.09 / 71.84 / 94.63 -> 84.88 / 73.18 / 71.93 / 94.73 (0.3 m: "
+        "84.88 / 73.22 / 71.94 / 94.70); the 20 real clouds and the pruning seed sets 2100-2111 unchanged. A crossing branch reached "
         "through the contact all the way to its base, so that no tip faces it there, is hung from the branch its end "
         "touches or heads for across a hole this wide, when its part beyond the contact is found.",
     )
