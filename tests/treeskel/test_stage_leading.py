@@ -83,6 +83,30 @@ def test_the_first_node_above_the_trunk_may_be_the_off_axis_junction():
     assert len({int(lb.branch_of_node[k]) for k in (4, 5, 6)}) == 3
 
 
+def test_the_stem_is_followed_through_a_thick_scaffold_base_spanning_several_nodes():
+    # Above the top slice (1, z 0.5) nodes 2-4 (z 0.55-0.61) hold a thick scaffold's base, their centres
+    # pulled 8 cm off the axis; the scaffold itself, 8, leaves node 4; the stem comes back into its tube
+    # at 5 (z 0.64) and divides at 6 into scaffolds 9 and 10. Nodes 2 and 3 are stem: their heaviest line
+    # of descent is back in the tube within STEM_LOOKAHEAD (10 cm) of rise.
+    parent = np.array([-1, 0, 1, 2, 3, 4, 5, 5, 4, 6, 6])
+    centres = np.array([[0, 0, 0], [0, 0, 0.5], [0.08, 0, 0.55], [0.08, 0, 0.58], [0.08, 0, 0.61], [0, 0, 0.64],
+                        [0, 0, 0.7], [0, 0.02, 0.66], [0.5, 0, 0.8], [-0.4, 0, 1.1], [0.1, 0.4, 1.1]], float)
+    points = np.array([0, 0, 50, 50, 50, 50, 50, 2, 300, 300, 300])
+    in_stem = np.array([True, True, False, False, False, True, True, True, False, False, False])
+    lb = find_leading_branches(parent, np.ones(11, bool), 2, centres, points, NO_ADJ, merge_small=0.0,
+                               split_share=0.15, split_reach=0.3, in_stem=in_stem, stem_axis=np.array([0, 0, 1.0]))
+    assert lb.stem_top == 6
+    assert len({int(lb.branch_of_node[k]) for k in (8, 9, 10)}) == 3
+    # A scaffold that leaves the tube for good is not stem, however heavy: with the tube's return
+    # further up than the look-ahead, the same nodes are one leading branch.
+    far = centres.copy()
+    far[5:8, 2] += 0.2
+    far[9:, 2] += 0.2
+    lb = find_leading_branches(parent, np.ones(11, bool), 2, far, points, NO_ADJ, merge_small=0.0,
+                               split_share=0.15, split_reach=0.3, in_stem=in_stem, stem_axis=np.array([0, 0, 1.0]))
+    assert lb.stem_top == -1 and len(lb.base_nodes) == 1
+
+
 def test_the_stem_reach_is_its_rise_not_the_zigzag_path_of_its_nodes():
     # Above the top slice (1, z 0.5) the stem's nodes 2-6 step 10 cm sideways at every 5 cm of rise
     # (level-set nodes of a thick stem): 41 cm of path but 20 cm of rise from node 2 to node 6, where

@@ -215,6 +215,11 @@ def find_leading_branches(
     )
 
 
+#: How far (rise along the stem) a node off the stem's tube may be from where its heaviest line of
+#: descent comes back into it and still count as stem, m.
+STEM_LOOKAHEAD = 0.1
+
+
 def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, share, reach, in_stem, axis=None) -> int:
     """Turn the stem's last pieces into trunk where they divide into scaffolds (in place).
 
@@ -237,10 +242,22 @@ def _split_top_fork(parent, branch, n_trunk, centres, node_points, trunk_stub, s
         top_slice = max(carrying)
         changed = False
 
-        def stem_like(v, kids=kids):
+        def stem_like(v, kids=kids, weight=weight):
             # A node holding a scaffold's base has its centre pulled off the axis: it still counts as
-            # stem when the stem goes on inside the tube right after it.
-            return in_stem[v] or any(in_stem[g] for g in kids[v])
+            # stem when the stem goes on inside the tube right after it, or its heaviest line of
+            # descent comes back into the tube within STEM_LOOKAHEAD (a thick scaffold's base spans
+            # several level-set nodes).
+            if in_stem[v] or any(in_stem[g] for g in kids[v]):
+                return True
+            cur = v
+            while kids[cur]:
+                cur = max(kids[cur], key=lambda g: (weight[g], -g))
+                step = centres[cur] - centres[v]
+                if (float(step @ axis) if axis is not None else float(np.linalg.norm(step))) > STEM_LOOKAHEAD:
+                    return False
+                if in_stem[cur]:
+                    return True
+            return False
 
         for b in kids[top_slice]:
             if not stem_like(b):
