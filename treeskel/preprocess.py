@@ -88,6 +88,14 @@ def model_feature_names(params: PipelineParams) -> dict[str, tuple[str, ...]]:
 
 
 def _check_features(model: StoredModel, names: tuple[str, ...]) -> None:
+    # The names say which columns a model reads, the version what they mean: a definition can change
+    # under the same name (the forest would then read other numbers than it learnt from, silently).
+    version = model.metadata.get("features_version")
+    if version is not None and version != features.FEATURES_VERSION:
+        raise ModelError(
+            f"the {model.info.name} model was trained on features of version {version}, this treeskel computes "
+            f"version {features.FEATURES_VERSION}; run `treeskel train` to rebuild the models"
+        )
     if not model.feature_names or tuple(model.feature_names) == tuple(names):
         return
 

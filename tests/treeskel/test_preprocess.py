@@ -73,6 +73,11 @@ def test_deterministic_and_errors(models, tree):
     wrong = modelstore.StoredModel(models.branches.estimator, models.branches.info, ("x",), {})
     with pytest.raises(ModelError, match="treeskel train"):
         preprocess.run(cloud, SMALL, modelstore.ModelSet(models.ground, models.colour_noise, wrong, models.branch_context))
+    # the right names with an older definition behind them are refused too
+    older = {**models.ground.metadata, "features_version": models.ground.metadata["features_version"] - 1}
+    stale = modelstore.StoredModel(models.ground.estimator, models.ground.info, models.ground.feature_names, older)
+    with pytest.raises(ModelError, match=r"ground model was trained on features of version \d+, .*run `treeskel train`"):
+        preprocess.run(cloud, SMALL, modelstore.ModelSet(stale, models.colour_noise, models.branches, models.branch_context))
     # the context forest is trained for its radii: other radii are refused with the remedy
     other = SMALL.model_copy(update={"branches": SMALL.branches.model_copy(update={"context_radii": (0.05,)})})
     with pytest.raises(ModelError, match="context radii"):

@@ -142,6 +142,10 @@ def test_cli_if_missing_retrains_outdated(trained, tmp_path):
     (old / "branches.json").write_text(json.dumps(meta))
     assert "older training recipe" in _unusable(old)
     meta["training_version"] = TRAINING_VERSION
+    meta["features_version"] -= 1  # same names, an older definition of what they hold
+    (old / "branches.json").write_text(json.dumps(meta))
+    assert f"features of version {meta['features_version']}, not {meta['features_version'] + 1}" in _unusable(old)
+    meta["features_version"] += 1
     meta["feature_names"] = ["something_else"]
     (old / "branches.json").write_text(json.dumps(meta))
     assert "other features" in _unusable(old)

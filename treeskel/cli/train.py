@@ -90,6 +90,7 @@ def _unusable(directory: Path, params=None) -> str | None:
     from treeskel.errors import ModelError
     from treeskel.params import PipelineParams
     from treeskel.preprocess import model_feature_names
+    from treeskel.stages import features
 
     try:
         ms = modelstore.load(directory)
@@ -100,6 +101,9 @@ def _unusable(directory: Path, params=None) -> str | None:
         model = getattr(ms, role)
         if tuple(model.feature_names) != tuple(expected[role]):
             return f"the {role} model was trained on other features"
+        version = model.metadata.get("features_version")
+        if version is not None and version != features.FEATURES_VERSION:
+            return f"the {role} model was trained on features of version {version}, not {features.FEATURES_VERSION}"
         synthetic = model.metadata.get("training", {}).get("source") == "synthetic"
         recipe = model.metadata.get("training_version", 1)
         if synthetic and recipe < TRAINING_VERSION:

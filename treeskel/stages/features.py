@@ -58,8 +58,9 @@ FEATURE_NAMES = (
     "cylinder_distance",
 )  # fmt: skip
 
-#: Bumped whenever a feature's definition changes; recorded with every model (models are matched to
-#: this treeskel by their feature names, which change with the definitions that matter).
+#: Bumped whenever a feature's definition changes; recorded with every model, and a model of another
+#: version is refused (``treeskel train --if-missing`` retrains it): a definition can change under the
+#: same feature name.
 FEATURES_VERSION = 3
 
 
