@@ -477,12 +477,20 @@ def _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, child
             u = int(parent[f])
 
 
+def branch_leaves(parent: np.ndarray, in_tree: np.ndarray, is_trunk: np.ndarray) -> np.ndarray:
+    """Mask of the branch nodes in the tree that have a parent and no child: the branch ends.
+
+    >>> branch_leaves(np.array([-1, 0, 1, 1]), np.ones(4, bool), np.array([True, False, False, False])).tolist()
+    [False, False, True, True]
+    """
+    has_child = np.zeros(len(parent), bool)
+    has_child[parent[in_tree & (parent >= 0)]] = True
+    return in_tree & ~is_trunk & ~has_child & (parent >= 0)
+
+
 def _add_tips(clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree):
     total = len(xyz)
-    has_child = np.zeros(total, bool)
-    kids = np.nonzero(in_tree & (parent >= 0))[0]
-    has_child[parent[kids]] = True
-    leaf = in_tree & ~is_trunk & ~has_child & (parent >= 0)
+    leaf = branch_leaves(parent, in_tree, is_trunk)
     leaf[n_trunk + clusters.n_clusters :] = False
     leaf_ids = np.nonzero(leaf)[0]
     if len(leaf_ids) == 0 or clusters.n_clusters == 0:

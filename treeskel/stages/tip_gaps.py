@@ -32,6 +32,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from treeskel.stages.finish import branch_leaves
+
 _HEADING_LENGTH = 0.10  # m of axis back from the tip that give its heading
 _CONE_WIDTH = 0.03  # m: half-width of the look-ahead cone at the tip
 _CONE_SLOPE = 0.1  # its widening per metre ahead
@@ -88,10 +90,7 @@ def tips_across_gaps(
     out = np.array(xyz, float, copy=True)
     if reach <= 0 or len(ahead_xyz) == 0:
         return out
-    has_child = np.zeros(len(xyz), bool)
-    kids = np.flatnonzero(in_tree & (parent >= 0))
-    has_child[parent[kids]] = True
-    tips = np.flatnonzero(in_tree & ~is_trunk & ~has_child & (parent >= 0))
+    tips = np.flatnonzero(branch_leaves(parent, in_tree, is_trunk))
     if len(tips) == 0:
         return out
     ahead_xyz = np.asarray(ahead_xyz, float)
