@@ -87,11 +87,19 @@ def model_feature_names(params: PipelineParams) -> dict[str, tuple[str, ...]]:
             "branch_context": branches + context_names(params.branches.context_radii)}  # fmt: skip
 
 
-def _check_features(model: StoredModel, names: tuple[str, ...]) -> None:
-    # The names say which columns a model reads, the version what they mean: a definition can change
-    # under the same name (the forest would then read other numbers than it learnt from, silently).
+def stale_features_version(model: StoredModel) -> int | None:
+    """The features version ``model`` was trained on when it is not this treeskel's, else None.
+
+    The names say which columns a model reads, the version what they mean: a definition can change
+    under the same name (the forest would then read other numbers than it learnt from, silently).
+    """
     version = model.metadata.get("features_version")
-    if version is not None and version != features.FEATURES_VERSION:
+    return None if version is None or version == features.FEATURES_VERSION else version
+
+
+def _check_features(model: StoredModel, names: tuple[str, ...]) -> None:
+    version = stale_features_version(model)
+    if version is not None:
         raise ModelError(
             f"the {model.info.name} model was trained on features of version {version}, this treeskel computes "
             f"version {features.FEATURES_VERSION}; run `treeskel train` to rebuild the models"

@@ -89,7 +89,7 @@ def _unusable(directory: Path, params=None) -> str | None:
     """Why the models in ``directory`` cannot serve this treeskel, or None when they can."""
     from treeskel.errors import ModelError
     from treeskel.params import PipelineParams
-    from treeskel.preprocess import model_feature_names
+    from treeskel.preprocess import model_feature_names, stale_features_version
     from treeskel.stages import features
 
     try:
@@ -101,8 +101,8 @@ def _unusable(directory: Path, params=None) -> str | None:
         model = getattr(ms, role)
         if tuple(model.feature_names) != tuple(expected[role]):
             return f"the {role} model was trained on other features"
-        version = model.metadata.get("features_version")
-        if version is not None and version != features.FEATURES_VERSION:
+        version = stale_features_version(model)
+        if version is not None:
             return f"the {role} model was trained on features of version {version}, not {features.FEATURES_VERSION}"
         synthetic = model.metadata.get("training", {}).get("source") == "synthetic"
         recipe = model.metadata.get("training_version", 1)
