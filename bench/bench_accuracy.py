@@ -41,6 +41,9 @@ fork-only reference graph and its true labels, in these settings:
 - ``oracle-notangent``, ``full-notangent``: leading branches followed back to the trunk along the
   fitted axis of their first 25 cm, not along their direction at the base extrapolated from it and
   the first 12.5 cm (``trunk.junction_tangent = False``; not run unless asked for).
+- ``oracle-noholelinks``, ``full-noholelinks``: branch ends reached the long way round through a
+  touch left there, not linked across the short hole beside them (``graph.hole_reach = 0``; not run
+  unless asked for): the gain of :mod:`treeskel.stages.hole_links`.
 - ``full-nobark``: leading-branch points standing off the bark of their node kept on clouds without
   colour (``graph.bark_tolerance = 0``; not run unless asked for): the gain of
   :mod:`treeskel.stages.bark_shell` (with perfect pre-processing it does not run: the truth has no fringe).
@@ -60,7 +63,7 @@ Usage::
     .venv/bin/python bench/bench_accuracy.py [--trees 8] [--settings oracle,oracle-kmeans,oracle-paper,oracle-nobridge,full,full-kmeans,full-notips,
         full-nocontext,oracle-nocontacts,full-nocontacts,oracle-norecentre,full-norecentre,oracle-nowinding,full-nowinding,full-noslack,
         oracle-norefold,full-norefold,oracle-nojunctionfit,full-nojunctionfit,oracle-noforkfit,full-noforkfit,
-        oracle-notipgaps,full-notipgaps,oracle-notangent,full-notangent,full-nobark,
+        oracle-notipgaps,full-notipgaps,oracle-notangent,full-notangent,oracle-noholelinks,full-noholelinks,full-nobark,
         oracle-nobarkspurs,full-nobarkspurs,full-nominorhalo]
         [--models DIR] [--scale 1.0] [--json out.json]
 """
@@ -162,6 +165,8 @@ def main(argv=None) -> int:
               "full-notipgaps": PipelineParams.model_validate({"graph": {"tip_gap_reach": 0}}),
               "oracle-notangent": PipelineParams.model_validate({"trunk": {"junction_tangent": False}}),
               "full-notangent": PipelineParams.model_validate({"trunk": {"junction_tangent": False}}),
+              "oracle-noholelinks": PipelineParams.model_validate({"graph": {"hole_reach": 0}}),
+              "full-noholelinks": PipelineParams.model_validate({"graph": {"hole_reach": 0}}),
               "full-nobark": PipelineParams.model_validate({"graph": {"bark_tolerance": 0}}),
               "oracle-nobarkspurs": PipelineParams.model_validate({"graph": {"min_spur_clearance": 0}}),
               "full-nobarkspurs": PipelineParams.model_validate({"graph": {"min_spur_clearance": 0}}),

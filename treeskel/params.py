@@ -350,6 +350,24 @@ class GraphParams(BaseModel):
         "to this, m (a stem or scaffold base hidden behind foliage would otherwise lose the whole crown part).",
     )
     bridge_large_fraction: float = Field(0.02, gt=0, le=1, description="Share of the graph's points that makes a piece large.")
+    hole_reach: float = Field(
+        0.15, ge=0, le=1,
+        description="A branch end the shortest paths reach the long way round (through a touch with another branch) "
+        "while a node within this of it, between node centres, is reached by a route at least hole_min_detour and 4 "
+        "times the gap shorter is linked to that node across the hole, weighted as a hole bridge, and the paths are "
+        "taken again (treeskel.stages.hole_links; 0: no such links, the paper's behaviour), m. A hole at a fork cuts "
+        "the arm off, which then hangs from the branch it touches and carries its points into that leading branch. "
+        "24 synthetic trees (seeds 1000-1007, 500-507, 510-517), nodes / edges / length-weighted / point OA: full "
+        "pipeline 84.07 / 71.99 / 70.08 / 94.46 -> 84.27 / 72.22 / 70.53 / 95.23 (three trees change: +9.4 and +10.7 "
+        "OA points on two, -1.5 on one, where a second branch then hangs from the rejoined one), perfect "
+        "pre-processing 91.75 / 81.03 / 80.63 / 96.28 -> 91.96 / 81.83 / 81.49 / 97.23 (two trees change, both "
+        "gain); 40 more trees (seeds 6700-7017): no change. 0.25 m with hole_min_detour 0.5 m links two "
+        "branches 17 cm apart on one of those 40 (-7.3 OA points on it).",
+    )
+    hole_min_detour: float = Field(
+        1.0, ge=0, le=20,
+        description="Shortest route saved by a link of hole_reach, m (with 0.5 the same on the 24 trees).",
+    )
     bridge_direction_weight: float = Field(
         1.0, ge=0, le=10,
         description="How much a bridge across a hole is penalised for not following the direction of the branch it "
@@ -684,6 +702,6 @@ PAPER_BEHAVIOUR = {
               "recentre": False},
     "graph": {"edge_weight": "min_distance", "bridge_holes": False, "merge_small_leading": 0, "tip_nodes": False,
               "min_spur_length": 0, "min_spur_support": 0, "min_spur_straightness": 0, "min_spur_clearance": 0, "refold_spurs": False, "fork_fit": False,
-              "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0,
+              "min_tip_share": 0, "min_side_confidence": 0, "contact_tip_gap": 0, "hole_reach": 0,
               "tip_gap_reach": 0, "bark_tolerance": 0},
 }

@@ -371,6 +371,7 @@ def skeletonise(
         n_trunk_nodes=int(n_trunk),
         n_leading_branches=len(graph.leading_branches),
         n_hole_bridges=int(tree.bridges),
+        n_hole_links=int(tree.hole_links),
         n_halo_points=int(halo.sum()),
         n_nodes_left_out=int((~tree.reached).sum()),
         n_tip_nodes_cut=int(thin.sum()),
@@ -428,7 +429,7 @@ def _root_only(cloud, pre, sub_labels, params, models, clock, started, warnings,
     labels = sub_labels[np.asarray(pre.inverse, np.int64)].astype(np.int32)
     clock.stage("minimal_result", 1.0)
     report = _report(cloud, pre, labels, params, models, clock, started, warnings, dict(
-        n_subsample=int(len(xyz)), n_nodes=1, n_trunk_nodes=0, n_leading_branches=0, n_hole_bridges=0,
+        n_subsample=int(len(xyz)), n_nodes=1, n_trunk_nodes=0, n_leading_branches=0, n_hole_bridges=0, n_hole_links=0,
         n_nodes_left_out=0, n_tip_nodes_cut=0, n_unsure_nodes_cut=0, n_contacts_rejoined=0, n_segments=0, n_pruning_candidates=0,
     ))
     return Result(graph=graph, labels=labels, report=report, pruning=pruning)

@@ -10,7 +10,10 @@ With ``edge_weight="centroid"`` the path length is measured between cluster cent
 the (near-zero, for touching clusters) minimum point distance, so shortest paths follow the branches
 instead of zig-zagging through touching clusters. With ``bridge_holes`` a second pass attaches the
 components that are still disconnected (a hole in the cloud cut the branch) across gaps of up to
-``bridge_max_gap``, smallest gaps first, preferring links along the component's own direction.
+``bridge_max_gap``, smallest gaps first, preferring links along the component's own direction. With
+``hole_reach``, branch ends that the paths reach the long way round, through a touch with another
+branch, while a node reached by a much shorter route lies just across a hole, are linked to it
+(:mod:`treeskel.stages.hole_links`), once before the bridging and once after it.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from treeskel.params import GraphParams
+from treeskel.stages.hole_links import leaf_hole_links
 
 _EPS = 1e-9  # csgraph drops explicit zeros: touching clusters still need an edge
 
@@ -47,15 +51,18 @@ class NodeTree:
     reached : ndarray of shape (n_nodes,), bool
         Nodes that are part of the tree.
     bridges : int
-        Number of links made across holes.
+        Number of links made across holes to pieces nothing reached.
     adjacency : Adjacency
         The node pairs within ``max_gap`` (trunk-trunk pairs excluded).
+    hole_links : int
+        Number of branch ends linked across a hole to cut a detour short (``hole_reach``).
     """
 
     parent: np.ndarray
     reached: np.ndarray
     bridges: int
     adjacency: Adjacency
+    hole_links: int = 0
 
 
 def min_distance_pairs(xyz: np.ndarray, node: np.ndarray, max_gap: float, chunk: int = 20_000) -> Adjacency:
@@ -192,21 +199,42 @@ def build_tree(
     # Trunk nodes are chained separately; a trunk-trunk edge would let paths run up the trunk.
     branch_edge = adj.j >= n_trunk
     adj = Adjacency(adj.i[branch_edge], adj.j[branch_edge], adj.distance[branch_edge])
-    w = _weights(adj, centres, params, n_trunk)
-    parent, reached, _ = _shortest_tree(n_nodes, adj.i, adj.j, w, n_trunk)
+    edges = (adj.i, adj.j, _weights(adj, centres, params, n_trunk))
+    parent, reached, _ = _shortest_tree(n_nodes, *edges, n_trunk)
+    n_links = 0
+    if params.hole_reach > 0:
+        edges, parent, reached, n_links = _link_holes(edges, parent, reached, centres, n_trunk, params)
 
     n_bridges = 0
     if params.bridge_holes and not reached.all():
         bi, bj, bd = _bridge(xyz, node, centres, parent, reached, adj, params)
         n_bridges = len(bi)
         if n_bridges:
-            bw = _weights(Adjacency(bi, bj, bd), centres, params, n_trunk) + bd**2  # a bridge costs its gap twice
-            parent, reached, _ = _shortest_tree(
-                n_nodes, np.concatenate([adj.i, bi]), np.concatenate([adj.j, bj]), np.concatenate([w, bw]), n_trunk
-            )
+            edges = _with_gaps(edges, bi, bj, bd, centres, params, n_trunk)
+            parent, reached, _ = _shortest_tree(n_nodes, *edges, n_trunk)
+            if params.hole_reach > 0:  # the bridged pieces have ends of their own
+                edges, parent, reached, more = _link_holes(edges, parent, reached, centres, n_trunk, params)
+                n_links += more
     parent[:n_trunk] = np.arange(-1, n_trunk - 1)
     reached[:n_trunk] = True
-    return NodeTree(parent=parent, reached=reached, bridges=n_bridges, adjacency=adj)
+    return NodeTree(parent=parent, reached=reached, bridges=n_bridges, adjacency=adj, hole_links=n_links)
+
+
+def _with_gaps(edges, i, j, gap, centres, params: GraphParams, n_trunk):
+    """The edge list with links across holes added; a link costs its gap twice (once as a gap, once more)."""
+    w = _weights(Adjacency(i, j, gap), centres, params, n_trunk) + gap**2
+    return tuple(np.concatenate([a, b]) for a, b in zip(edges, (i, j, w), strict=True))
+
+
+def _link_holes(edges, parent, reached, centres, n_trunk, params: GraphParams):
+    """Edges, tree and count after linking the ends that make a detour (:mod:`treeskel.stages.hole_links`)."""
+    i, j, gap = leaf_hole_links(parent, reached, centres, n_trunk, reach=params.hole_reach,
+                                min_detour=params.hole_min_detour)
+    if len(i) == 0:
+        return edges, parent, reached, 0
+    edges = _with_gaps(edges, i, j, gap, centres, params, n_trunk)
+    parent, reached, _ = _shortest_tree(len(centres), *edges, n_trunk)
+    return edges, parent, reached, len(i)
 
 
 def _component_axes(xyz, comp_of_point, n_comp):
