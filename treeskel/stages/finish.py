@@ -23,7 +23,7 @@ import numpy as np
 from treeskel.geometry.cylinder import fit_cylinder
 from treeskel.geometry.radius import points_by_node
 from treeskel.stages.branch_nodes import BranchClusters
-from treeskel.stages.leading import LeadingBranches, children_lists, depth_order
+from treeskel.stages.leading import LeadingBranches, branch_leaves, children_lists, depth_order
 from treeskel.stages.spurs import (
     fold_bark_spurs,
     fold_short_spurs,
@@ -475,17 +475,6 @@ def _drop_passed_parents(before, after, parent, in_tree, is_trunk, points, child
             in_tree[u] = False
             parent[f] = parent[u]
             u = int(parent[f])
-
-
-def branch_leaves(parent: np.ndarray, in_tree: np.ndarray, is_trunk: np.ndarray) -> np.ndarray:
-    """Mask of the branch nodes in the tree that have a parent and no child: the branch ends.
-
-    >>> branch_leaves(np.array([-1, 0, 1, 1]), np.ones(4, bool), np.array([True, False, False, False])).tolist()
-    [False, False, True, True]
-    """
-    has_child = np.zeros(len(parent), bool)
-    has_child[parent[in_tree & (parent >= 0)]] = True
-    return in_tree & ~is_trunk & ~has_child & (parent >= 0)
 
 
 def _add_tips(clusters, n_trunk, xyz, parent, is_trunk, leading, radius, points, in_tree):

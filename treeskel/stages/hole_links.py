@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from treeskel.stages.leading import branch_leaves, depth_order
+
 #: The route an end saves must be at least this many times the gap it is linked across: a link
 #: across 10 cm pays only for a detour of 40 cm or more.
 ROUTE_RATIO = 4.0
@@ -36,18 +38,9 @@ def route_lengths(parent: np.ndarray, reached: np.ndarray, centres: np.ndarray) 
     [0.0, 0.3, 0.7, nan]
     """
     out = np.full(len(parent), np.nan)
-    step = np.zeros(len(parent))
-    has = reached & (parent >= 0)
-    step[has] = np.linalg.norm(centres[has] - centres[parent[has]], axis=1)
-    for v in np.flatnonzero(reached):
-        path = []
-        while np.isnan(out[v]) and parent[v] >= 0:  # climb to a node whose route is known (or the root)
-            path.append(v)
-            v = int(parent[v])
-        if np.isnan(out[v]):
-            out[v] = 0.0
-        for u in reversed(path):
-            out[u] = out[parent[u]] + step[u]
+    for v in depth_order(parent, reached):
+        p = parent[v]
+        out[v] = 0.0 if p < 0 else out[p] + float(np.linalg.norm(centres[v] - centres[p]))
     return out
 
 
@@ -97,8 +90,7 @@ def leaf_hole_links(
     tree_parent = parent.copy()
     tree_parent[:n_trunk] = np.arange(-1, n_trunk - 1)
     route = route_lengths(tree_parent, reached, centres)
-    kids = np.bincount(tree_parent[tree_parent >= 0], minlength=n)
-    ends = np.flatnonzero(reached & (kids == 0) & (np.arange(n) >= n_trunk))
+    ends = np.flatnonzero(branch_leaves(tree_parent, reached, np.arange(n) < n_trunk))
     links: dict[tuple[int, int], float] = {}
     if len(ends) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)

@@ -15,10 +15,12 @@ last scaffolds are leading branches of their own instead of one. Ids are k = 1..
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from treeskel.stages.graph import Adjacency
+if TYPE_CHECKING:  # graph imports hole_links, which uses the tree helpers here
+    from treeskel.stages.graph import Adjacency
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,17 @@ def depth_order(parent: np.ndarray, members: np.ndarray) -> np.ndarray:
         frontier = nxt
     order = np.nonzero(members & (depth >= 0))[0]
     return order[np.lexsort((order, depth[order]))]
+
+
+def branch_leaves(parent: np.ndarray, in_tree: np.ndarray, is_trunk: np.ndarray) -> np.ndarray:
+    """Mask of the branch nodes in the tree that have a parent and no child: the branch ends.
+
+    >>> branch_leaves(np.array([-1, 0, 1, 1]), np.ones(4, bool), np.array([True, False, False, False])).tolist()
+    [False, False, True, True]
+    """
+    has_child = np.zeros(len(parent), bool)
+    has_child[parent[in_tree & (parent >= 0)]] = True
+    return in_tree & ~is_trunk & ~has_child & (parent >= 0)
 
 
 def children_lists(parent: np.ndarray, members: np.ndarray) -> list[list[int]]:

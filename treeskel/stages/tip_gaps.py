@@ -32,7 +32,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from treeskel.stages.finish import branch_leaves
+from treeskel.stages.leading import branch_leaves
 
 _HEADING_LENGTH = 0.10  # m of axis back from the tip that give its heading
 _CONE_WIDTH = 0.03  # m: half-width of the look-ahead cone at the tip
