@@ -82,6 +82,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from treeskel import modelstore  # noqa: E402
 from treeskel.evaluate import evaluate  # noqa: E402
+from treeskel.evaluate.graphs import fork_graph  # noqa: E402
+from treeskel.evaluate.params import EvalParams  # noqa: E402
 from treeskel.oracle import oracle_preprocess  # noqa: E402
 from treeskel.params import PipelineParams  # noqa: E402
 from treeskel.pipeline import run, skeletonise  # noqa: E402
@@ -89,6 +91,8 @@ from treeskel.synth import SynthParams, make_tree  # noqa: E402
 
 KMEANS = {"nodes": {"method": "kmeans"}, "graph": {"min_spur_length": 0.15}}
 METRICS = ("nodes", "edges", "length_weighted", "point_OA", "rest", "ground_tree", "major_minor", "noise_filter")
+#: Counts summed over trees: reference nodes and edges, and where the graph loses them.
+LOSSES = ("ref_nodes", "lost_forks", "lost_tips", "ref_edges", "edges_unmatched_end", "edges_not_joined")
 PAPER = {"nodes": 81.03, "edges": 70.59, "length_weighted": 74.48, "point_OA": 95.19, "ground_tree": 97.35,
          "major_minor": 97.28}
 FLOORS = {"nodes": ">= 90", "edges": ">= 85", "length_weighted": ">= 88", "point_OA": ">= 97", "rest": "<= 2",
@@ -113,11 +117,29 @@ def scores(result, tree) -> dict[str, float]:
     ev = evaluate(result.graph, tree.reference, labels=result.labels, truth_labels=tree.labels)
     g = ev.graph.overall
     stage = {s.name: s.overall_accuracy for s in ev.stages}
-    return {
+    return losses(ev.graph, tree.reference) | {
         "nodes": g.nodes_true_pct, "edges": g.edges_true_pct, "length_weighted": g.edges_length_weighted_pct,
         "point_OA": ev.points.overall_accuracy, "rest": ev.points.rest_pct,
         "ground_tree": stage.get("ground_tree"), "major_minor": stage.get("major_minor"),
         "noise_filter": stage.get("noise_filter"),
+    }
+
+
+def losses(graph_scores, reference) -> dict[str, int]:
+    """Lost reference forks and tips, and failed reference edges by reason (see :mod:`treeskel.evaluate.graphs`).
+
+    A lost fork takes its edges with it; an edge whose two ends are matched but not joined directly
+    has an extra fork between them (a branch hung from the wrong place) or a missing link.
+    """
+    p = EvalParams()
+    ref = fork_graph(reference, contract=p.contract_reference, spur_length=p.spur_length)
+    degree = {n.id: len(ref.incident[i]) for i, n in enumerate(ref.nodes)}
+    lost = [degree[r] for r in graph_scores.unmatched_reference]
+    reasons = [f.reason for f in graph_scores.failed_edges]
+    return {
+        "ref_nodes": graph_scores.n_reference_nodes, "lost_forks": sum(d >= 3 for d in lost),
+        "lost_tips": sum(d == 1 for d in lost), "ref_edges": graph_scores.overall.n_edges,
+        "edges_unmatched_end": reasons.count("unmatched end"), "edges_not_joined": reasons.count("not joined directly"),
     }
 
 
@@ -191,7 +213,7 @@ def main(argv=None) -> int:
 
     print("\nMean over trees (percent)\n")
     width = {s: max(15, len(s)) for s in settings}  # a column as wide as its setting's name
-    header = f"| {'metric':16s} | {'paper':>6s} | {'floor':>6s} | " + " | ".join(f"{s:>{width[s]}s}" for s in settings) + " |"
+    header = f"| {'metric':16s} | {'paper':>6s} | {'floor':>7s} | " + " | ".join(f"{s:>{width[s]}s}" for s in settings) + " |"
     print(header)
     print("|" + "|".join("-" * len(c) for c in header.split("|")[1:-1]) + "|")
     for m in METRICS:
@@ -200,7 +222,13 @@ def main(argv=None) -> int:
             vals = [r[m] for r in table[s] if r[m] is not None]
             cells.append(f"{np.mean(vals):{width[s]}.2f}" if vals else f"{'-':>{width[s]}s}")
         paper = f"{PAPER[m]:6.2f}" if m in PAPER else f"{'-':>6s}"
-        print(f"| {m:16s} | {paper} | {FLOORS[m]:>6s} | " + " | ".join(cells) + " |")
+        print(f"| {m:16s} | {paper} | {FLOORS[m]:>7s} | " + " | ".join(cells) + " |")
+    print("\nWhere the graphs lose (sums over trees)\n")
+    header = f"| {'count':20s} | " + " | ".join(f"{s:>{width[s]}s}" for s in settings) + " |"
+    print(header)
+    print("|" + "|".join("-" * len(c) for c in header.split("|")[1:-1]) + "|")
+    for m in LOSSES:
+        print(f"| {m:20s} | " + " | ".join(f"{sum(r[m] for r in table[s]):{width[s]}d}" for s in settings) + " |")
     print("\n(ground_tree, major_minor and noise_filter score the classifiers: with oracle preprocessing they are ~100 by construction,"
           " short of 100 only where the 5 mm subsample merges points of two classes.)")
     if args.json:
